@@ -3,7 +3,8 @@
 Importing the package registers its tasks with gymnasium.
 """
 
-from sb3_hrl.callbacks import LandmarkGraphCallback
+from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
+from sb3_hrl.dynamics import DynamicsEnsemble
 from sb3_hrl.envs import register_tasks
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.hier_td3 import HierarchicalPolicy, HierarchicalState, HierarchicalTD3
@@ -11,6 +12,8 @@ from sb3_hrl.hier_td3 import HierarchicalPolicy, HierarchicalState, Hierarchical
 register_tasks()
 
 __all__ = [
+    "DynamicsEnsemble",
+    "DynamicsTrainingCallback",
     "HierarchicalPolicy",
     "HierarchicalState",
     "HierarchicalTD3",

@@ -53,6 +53,11 @@ class TensorRing:
             raise RuntimeError("Cannot sample from an empty buffer.")
         return th.randint(len(self), (batch_size,), generator=generator, device=generator.device).to(self.device)
 
+    def latest_indices(self, n: int) -> th.Tensor:
+        """Indices of the ``n`` most recently added rows (fewer if the ring holds fewer)."""
+        n = min(n, len(self))
+        return (self.pos - 1 - th.arange(n, device=self.device)) % self.capacity
+
     def rows(self, idx: th.Tensor) -> dict[str, th.Tensor]:
         return {name: store[idx] for name, store in self.data.items()}
 
@@ -142,8 +147,11 @@ class StepBuffer:
     def add(self, **rows: np.ndarray) -> None:
         self.ring.add(rows)
 
+    def batch(self, idx: th.Tensor) -> StepBatch:
+        return StepBatch(**self.ring.rows(idx))
+
     def sample(self, batch_size: int, generator: th.Generator) -> StepBatch:
-        return StepBatch(**self.ring.rows(self.ring.sample_indices(batch_size, generator)))
+        return self.batch(self.ring.sample_indices(batch_size, generator))
 
 
 class SegmentBuffer:
@@ -173,8 +181,11 @@ class SegmentBuffer:
     def add(self, **rows: np.ndarray) -> None:
         self.ring.add(rows)
 
+    def batch(self, idx: th.Tensor) -> SegmentBatch:
+        return SegmentBatch(**self.ring.rows(idx))
+
     def sample(self, batch_size: int, generator: th.Generator) -> SegmentBatch:
-        return SegmentBatch(**self.ring.rows(self.ring.sample_indices(batch_size, generator)))
+        return self.batch(self.ring.sample_indices(batch_size, generator))
 
 
 class HierarchicalReplayBuffer:

@@ -62,3 +62,40 @@ class LandmarkGraphCallback(BaseCallback):
                 goals = th.as_tensor(np.array(self._episode_ag[i]), dtype=th.float32, device=model.device)
                 model.novelty_queue.update(states, goals, model.rnd.novelty(states))
                 self._episode_obs[i], self._episode_ag[i] = [], []
+
+
+class DynamicsTrainingCallback(BaseCallback):
+    """GCMR's model schedule: a training round of the dynamics ensemble every ``train_freq`` env steps from
+    ``start_step`` on (the round logs ``train/dynamics_nll`` and ``train/dynamics_holdout_mse``).
+
+    ``HierarchicalTD3`` adds this callback by itself when a component needs the model; pass one explicitly to
+    use another schedule than the model's ``dynamics_train_freq`` / ``dynamics_start_step``.
+
+    :param train_freq: Env steps between rounds; ``None`` reads the model's ``dynamics_train_freq``.
+    :param start_step: First env step of a round; ``None`` reads the model's ``dynamics_start_step``.
+    :param verbose: Verbosity level.
+    """
+
+    def __init__(self, train_freq: int | None = None, start_step: int | None = None, verbose: int = 0) -> None:
+        super().__init__(verbose)
+        if train_freq is not None and train_freq < 1:
+            raise ValueError(f"train_freq must be >= 1, got {train_freq}.")
+        self.train_freq, self.start_step = train_freq, start_step
+
+    def _init_callback(self) -> None:
+        if getattr(self.model, "dynamics", None) is None:
+            raise ValueError(
+                "DynamicsTrainingCallback needs a HierarchicalTD3 that uses the dynamics model (correction='model' "
+                "or 'foresight', gradient_penalty_coef > 0 or rollout_planning_coef > 0)."
+            )
+
+    def _on_step(self) -> bool:
+        model = self.model
+        freq = model.dynamics_train_freq if self.train_freq is None else self.train_freq
+        start = model.dynamics_start_step if self.start_step is None else self.start_step
+        last = model.last_dynamics_fit
+        if model.num_timesteps >= start and (last is None or model.num_timesteps - last >= freq):
+            model.train_dynamics()
+            if self.verbose:
+                print(f"Dynamics model trained at step {model.num_timesteps}")
+        return True

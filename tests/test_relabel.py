@@ -3,7 +3,7 @@ import torch as th
 
 from sb3_hrl.buffers import SegmentBatch
 from sb3_hrl.goals import SubgoalScheme
-from sb3_hrl.relabel import action_log_likelihood, correction_candidates, hiro_correction
+from sb3_hrl.relabel import RelabelContext, action_log_likelihood, correction_candidates, relabel_hiro
 
 C, G = 5, 2
 
@@ -63,9 +63,9 @@ def test_hiro_correction_recovers_the_achieved_subgoal() -> None:
     hindsight = ag[:, C] - ag[:, 0]
     goal_seq = hindsight[:, None, :] + ag[:, :1] - ag[:, :C]
     batch.actions = low_actor(th.zeros(1), goal_seq)
-    relabelled, chosen = hiro_correction(batch, scheme, low_actor, n_random=10, generator=th.Generator().manual_seed(1))
-    assert chosen.tolist() == [1] * n
+    relabelled = relabel_hiro(batch, RelabelContext(scheme, low_actor, th.Generator().manual_seed(1), n_random=10))
     assert th.allclose(relabelled, hindsight)
+    assert not th.allclose(relabelled, batch.subgoal)
 
 
 def test_steps_after_an_early_episode_end_do_not_count() -> None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import os
 import pathlib
+import warnings
 from collections.abc import Callable, Iterable
 from typing import Any, ClassVar, TypeVar
 
@@ -22,18 +23,23 @@ from torch.nn import functional as F
 
 from sb3_hrl.adjacency import AdjacencyMemory, AdjacencyNetwork, fit_adjacency
 from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, SegmentRecorder, StepBatch
-from sb3_hrl.callbacks import LandmarkGraphCallback
+from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
+from sb3_hrl.dynamics import DynamicsEnsemble
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
 from sb3_hrl.landmarks import LandmarkGraph, NoveltyQueue, RandomNetworkDistillation, select_coverage_landmarks
-from sb3_hrl.relabel import hiro_correction
+from sb3_hrl.losses import gradient_bound, gradient_penalty, probe_actions, reward_lipschitz_bound, rollout_planning_loss
+from sb3_hrl.relabel import CORRECTIONS, MODEL_CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
 
 SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
-CORRECTIONS = ("hiro", "none")
 CRITIC_LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
+DYNAMICS_MODEL_KWARGS = ("n_members", "hidden_size", "learning_rate", "batch_size", "max_epochs", "holdout_fraction", "eval_every", "patience")
+DYNAMICS_DATA_DEFAULTS: dict[str, Any] = {"target": "one_step", "recent_samples": 10_000, "max_samples": 50_000}
+"""How the dynamics model's training rows are chosen (see ``HierarchicalTD3.train_dynamics``)."""
+DYNAMICS_TARGETS = ("one_step", "segment")
 
 
 def check_goal_env_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
@@ -105,7 +111,8 @@ class HierarchicalTD3(TD3):
     :param low_reward_scale: Factor on the intrinsic reward.
     :param high_noise_sigma: Std of the Gaussian exploration noise on subgoals, goal units.
     :param low_noise_sigma: Std of the Gaussian exploration noise on actions, action units.
-    :param correction: Off-policy correction of high-level samples: ``"hiro"`` or ``"none"``.
+    :param correction: Relabeling of high-level samples (see ``sb3_hrl.relabel``): ``"hiro"``, ``"model"``
+        (GCMR's model-based correction), ``"hac"`` (hindsight), ``"foresight"`` (MapGo) or ``"none"``.
     :param n_correction_candidates: Gaussian candidates drawn by the correction (besides the original
         subgoal and the achieved one).
     :param critic_loss: ``"mse"`` (the paper's equation, SB3's TD3) or ``"huber"`` (the reference code).
@@ -134,6 +141,33 @@ class HierarchicalTD3(TD3):
         evaluations per sample, the largest cost of an ACLG step on a CPU, so a smaller sub-batch trades
         variance of that term for speed.
     :param novelty_close_threshold: Novel states within this goal distance of a new episode are dropped.
+    :param soft_relabel_shift: GCMR's delta_sg: relabeled subgoals move this far toward the correction's
+        choice (see ``sb3_hrl.relabel.soft_relabel``); 0 replaces them outright.
+    :param soft_relabel_norm: ``"sample"`` (the paper: each subgoal moves ``soft_relabel_shift``, stopping at
+        its target) or ``"batch"`` (the reference code: the batch's shifts together have that norm).
+    :param model_correction_rho: rho of ``correction="model"``: after j model steps the rollout state is
+        (1 - rho^j) x model + rho^j x stored state.
+    :param gradient_penalty_coef: GCMR's lambda_gp on the low-level critics' action-gradient penalty; 0 disables it.
+    :param gradient_penalty_freq: The penalty is added on every this many low-level critic updates.
+    :param gradient_penalty_probes: Probe actions per critic-batch state (128 x 16 = the reference's 2048).
+    :param gradient_penalty_bound_scale: Factor on the bound sqrt(N) / (1 - gamma) x L_r; the reference code
+        divides by its 2048 probes (1 / 2048), which turns the penalty into a plain slope penalty.
+    :param critic_updates_per_step: Low-level critic updates per gradient step while the penalty is active
+        (each on a fresh batch), as WGAN-GP does against the penalty's drag.
+    :param rollout_planning_coef: GCMR's lambda_osrp on the low-level actor's one-step rollout planning term;
+        0 disables it.
+    :param rollout_planning_freq: The planning term is added on every this many low-level actor updates.
+    :param dynamics_kwargs: Settings of the dynamics ensemble: ``n_members`` (5), ``hidden_size`` (256),
+        ``learning_rate`` (5e-3), ``batch_size`` (512), ``max_epochs`` (50), ``holdout_fraction`` (0.2),
+        ``eval_every`` (5), ``patience`` (4); and of its data: ``target`` (``"one_step"``: (s_t, a_t) ->
+        s_(t+1) - s_t from the low-level buffer; ``"segment"``: the reference code's (s_t, a_t) -> s_(t+c) - s_t
+        from the high-level buffer, first action only), ``recent_samples`` (10,000) and ``max_samples``
+        (50,000): past ``max_samples`` rows, a round uses the latest ``recent_samples`` plus ``max_samples``
+        drawn at random.
+    :param dynamics_start_step: First env step at which the dynamics model is trained.
+    :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
+    :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
+        has been trained (``correction="model"`` uses the model as soon as it is trained).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": HierarchicalPolicy}
@@ -193,6 +227,20 @@ class HierarchicalTD3(TD3):
         landmark_initial_samples: int = 1000,
         landmark_batch_size: int | None = None,
         novelty_close_threshold: float = 0.2,
+        soft_relabel_shift: float = 0.0,
+        soft_relabel_norm: str = "sample",
+        model_correction_rho: float = 0.95,
+        gradient_penalty_coef: float = 0.0,
+        gradient_penalty_freq: int = 5,
+        gradient_penalty_probes: int = 16,
+        gradient_penalty_bound_scale: float = 1.0,
+        critic_updates_per_step: int = 5,
+        rollout_planning_coef: float = 0.0,
+        rollout_planning_freq: int = 10,
+        dynamics_kwargs: dict[str, Any] | None = None,
+        dynamics_start_step: int = 20_000,
+        dynamics_train_freq: int = 2000,
+        gcmr_start_step: int = 20_000,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -261,21 +309,63 @@ class HierarchicalTD3(TD3):
         self.landmark_initial_samples = landmark_initial_samples
         self.landmark_batch_size = landmark_batch_size
         self.novelty_close_threshold = novelty_close_threshold
+        self.soft_relabel_shift = soft_relabel_shift
+        self.soft_relabel_norm = soft_relabel_norm
+        self.model_correction_rho = model_correction_rho
+        self.gradient_penalty_coef = gradient_penalty_coef
+        self.gradient_penalty_freq = gradient_penalty_freq
+        self.gradient_penalty_probes = gradient_penalty_probes
+        self.gradient_penalty_bound_scale = gradient_penalty_bound_scale
+        self.critic_updates_per_step = critic_updates_per_step
+        self.rollout_planning_coef = rollout_planning_coef
+        self.rollout_planning_freq = rollout_planning_freq
+        self.dynamics_kwargs = dict(dynamics_kwargs or {})
+        self.dynamics_start_step = dynamics_start_step
+        self.dynamics_train_freq = dynamics_train_freq
+        self.gcmr_start_step = gcmr_start_step
         self._n_high_updates = 0
+        self._n_low_critic_updates = 0
+        self._n_low_actor_updates = 0
         # Learned state that is pickled with the model (kept by _setup_model when a zip is loaded).
         self.adjacency_memory: AdjacencyMemory | None = None
         self.novelty_queue: NoveltyQueue | None = None
         self.landmark_graph: LandmarkGraph | None = None
         self.last_landmark_refresh: int | None = None
+        self.last_dynamics_fit: int | None = None
         if _init_setup_model:
             self._setup_model()
 
     def _check_config(self) -> None:
         if self.correction not in CORRECTIONS:
-            raise ValueError(f"Unknown correction={self.correction!r}: use one of {CORRECTIONS}.")
+            raise ValueError(f"Unknown correction={self.correction!r}: use one of {tuple(CORRECTIONS)}.")
+        if self.soft_relabel_norm not in SOFT_RELABEL_NORMS:
+            raise ValueError(f"Unknown soft_relabel_norm={self.soft_relabel_norm!r}: use one of {SOFT_RELABEL_NORMS}.")
+        if self.soft_relabel_shift > 0 and self.correction == "none":
+            raise ValueError("soft_relabel_shift > 0 softens a relabeling, but correction='none' relabels nothing: set a correction.")
+        if not 0.0 <= self.model_correction_rho <= 1.0:
+            raise ValueError(f"model_correction_rho must be in [0, 1], got {self.model_correction_rho}.")
+        unknown = set(self.dynamics_kwargs) - set(DYNAMICS_MODEL_KWARGS) - set(DYNAMICS_DATA_DEFAULTS)
+        if unknown:
+            raise ValueError(
+                f"Unknown dynamics_kwargs {sorted(unknown)}: use {sorted(DYNAMICS_MODEL_KWARGS + tuple(DYNAMICS_DATA_DEFAULTS))}."
+            )
+        if self._dynamics_data["target"] not in DYNAMICS_TARGETS:
+            raise ValueError(f"Unknown dynamics_kwargs['target']={self._dynamics_data['target']!r}: use one of {DYNAMICS_TARGETS}.")
         if self.critic_loss not in CRITIC_LOSSES:
             raise ValueError(f"Unknown critic_loss={self.critic_loss!r}: use one of {tuple(CRITIC_LOSSES)}.")
-        for name in ("subgoal_freq", "high_train_freq", "policy_delay", "high_policy_delay", "batch_size", "high_batch_size"):
+        for name in (
+            "subgoal_freq",
+            "high_train_freq",
+            "policy_delay",
+            "high_policy_delay",
+            "batch_size",
+            "high_batch_size",
+            "gradient_penalty_freq",
+            "gradient_penalty_probes",
+            "critic_updates_per_step",
+            "rollout_planning_freq",
+            "dynamics_train_freq",
+        ):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}.")
         for name in (
@@ -289,6 +379,12 @@ class HierarchicalTD3(TD3):
             "landmark_shift",
             "n_coverage_landmarks",
             "n_novelty_landmarks",
+            "soft_relabel_shift",
+            "gradient_penalty_coef",
+            "gradient_penalty_bound_scale",
+            "rollout_planning_coef",
+            "dynamics_start_step",
+            "gcmr_start_step",
         ):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}.")
@@ -351,6 +447,29 @@ class HierarchicalTD3(TD3):
         action_half_range = (self.action_space.high - self.action_space.low) / 2
         self._low_noise_unit = th.as_tensor(self.low_noise_sigma / action_half_range, dtype=th.float32, device=self.device)
         self._setup_guidance()
+        self._setup_dynamics()
+
+    @property
+    def _dynamics_data(self) -> dict[str, Any]:
+        return {**DYNAMICS_DATA_DEFAULTS, **{k: v for k, v in self.dynamics_kwargs.items() if k in DYNAMICS_DATA_DEFAULTS}}
+
+    @property
+    def uses_dynamics(self) -> bool:
+        """Whether a GCMR component (or the foresight correction) needs the dynamics model."""
+        return self.correction in MODEL_CORRECTIONS or self.gradient_penalty_coef > 0 or self.rollout_planning_coef > 0
+
+    @property
+    def gcmr_active(self) -> bool:
+        """Whether the penalty and the planning term apply now: past ``gcmr_start_step`` with a trained model."""
+        return self.uses_dynamics and self.num_timesteps >= self.gcmr_start_step and self.dynamics.is_trained
+
+    def _setup_dynamics(self) -> None:
+        """The ensemble over the model state [observation, achieved_goal] (weights and scaler come from a zip on load)."""
+        if not self.uses_dynamics:
+            return
+        obs_dim, goal_dim, action_dim = self._dims
+        model_kwargs = {k: v for k, v in self.dynamics_kwargs.items() if k in DYNAMICS_MODEL_KWARGS}
+        self.dynamics = DynamicsEnsemble(obs_dim + goal_dim, action_dim, **model_kwargs).to(self.device)
 
     @property
     def uses_adjacency(self) -> bool:
@@ -400,13 +519,36 @@ class HierarchicalTD3(TD3):
             self._segment_steps = np.full(n_envs, self.subgoal_freq, dtype=np.int64)
             if self.adjacency_memory is not None:
                 self.adjacency_memory.restart_trajectories(n_envs)
+        self._warn_late_starts()
         return result
 
+    def _warn_late_starts(self) -> None:
+        """A feature whose start step lies past the end of this run would silently never train: say so."""
+        starts = {}
+        if self.landmark_loss is not None:
+            starts["landmark_start_step"] = self.landmark_start_step
+        if self.uses_dynamics:
+            starts["dynamics_start_step"] = self.dynamics_start_step
+        if self.gradient_penalty_coef > 0 or self.rollout_planning_coef > 0:
+            starts["gcmr_start_step"] = max(self.gcmr_start_step, self.dynamics_start_step)
+        for name, step in starts.items():
+            if step > self._total_timesteps:
+                warnings.warn(
+                    f"{name}={step} lies after the end of this run ({self._total_timesteps} steps): the feature it "
+                    f"starts will not be used. Lower {name} or train longer.",
+                    stacklevel=3,
+                )
+
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
-        """Add the landmark schedule when landmark guidance is on and the user did not pass one."""
+        """Add the landmark and dynamics schedules of the features that are on, unless the user passed them."""
+        needed = []
         if self.landmark_loss is not None and not _contains_callback(callback, LandmarkGraphCallback):
+            needed.append(LandmarkGraphCallback())
+        if self.uses_dynamics and not _contains_callback(callback, DynamicsTrainingCallback):
+            needed.append(DynamicsTrainingCallback())
+        if needed:
             given = [] if callback is None else list(callback) if isinstance(callback, list) else [callback]
-            callback = [*given, LandmarkGraphCallback()]
+            callback = [*given, *needed]
         return super()._init_callback(callback, progress_bar)
 
     def _randn(self, *shape: int) -> th.Tensor:
@@ -524,49 +666,126 @@ class HierarchicalTD3(TD3):
             )
         return value
 
-    def _critic_step(self, level: LevelNetworks, inputs: th.Tensor, actions: th.Tensor, target: th.Tensor, name: str) -> float:
+    def _critic_step(
+        self, level: LevelNetworks, inputs: th.Tensor, actions: th.Tensor, target: th.Tensor, name: str, extra: th.Tensor | None = None
+    ) -> float:
+        """One critic step on the TD loss (plus ``extra``, e.g. the gradient penalty); returns the TD loss."""
         loss_fn = CRITIC_LOSSES[self.critic_loss]
-        loss = sum(loss_fn(q.squeeze(1), target) for q in level.critic(inputs, actions))
-        value = self._checked(name, loss)
+        td_loss = sum(loss_fn(q.squeeze(1), target) for q in level.critic(inputs, actions))
+        value = self._checked(name, td_loss)
+        loss = td_loss if extra is None else td_loss + extra
         level.critic_optimizer.zero_grad()
         loss.backward()
         level.critic_optimizer.step()
         return value
 
-    def _actor_step(self, level: LevelNetworks, inputs: th.Tensor, name: str) -> float:
-        return self._apply_actor_loss(level, -level.critic.q1(inputs, level.actor(inputs)).mean(), name)
-
     def _apply_actor_loss(self, level: LevelNetworks, loss: th.Tensor, name: str) -> float:
-        """One actor step on ``loss``, then the soft target updates of the level."""
+        """One actor step on ``loss``, then the soft target updates of the level.
+
+        Gradients are accumulated into the actor's weights only: the other networks a loss passes through
+        (critics, the other level, the dynamics model) are judges here, not learners.
+        """
         value = self._checked(name, loss)
         level.actor_optimizer.zero_grad()
-        loss.backward()
+        loss.backward(inputs=list(level.actor.parameters()))
         level.actor_optimizer.step()
         polyak_update(level.critic.parameters(), level.critic_target.parameters(), self.tau)
         polyak_update(level.actor.parameters(), level.actor_target.parameters(), self.tau)
         return value
 
-    def _train_low(self, batch: StepBatch, update_actor: bool) -> dict[str, float]:
+    def _low_inputs(self, batch: StepBatch) -> th.Tensor:
+        return self.policy.low_input(batch.observation, self.subgoal_scheme.low_level_goal(batch.subgoal, batch.achieved_goal))
+
+    def _low_critic_update(self, batch: StepBatch, stats: dict[str, list[float]]) -> None:
+        """TD update of the low-level twin critic; GCMR's gradient penalty on every ``gradient_penalty_freq``-th."""
         scheme, low = self.subgoal_scheme, self.policy.low
         reward = self.low_reward_scale * scheme.intrinsic_reward(batch.subgoal, batch.achieved_goal, batch.next_achieved_goal)
         next_subgoal = scheme.transition(batch.subgoal, batch.achieved_goal, batch.next_achieved_goal)
-        inputs = self.policy.low_input(batch.observation, scheme.low_level_goal(batch.subgoal, batch.achieved_goal))
         next_inputs = self.policy.low_input(batch.next_observation, scheme.low_level_goal(next_subgoal, batch.next_achieved_goal))
-        target = self._td3_target(
-            low, next_inputs, reward, batch.terminal, self.gamma, self.target_policy_noise, self.target_noise_clip
+        target = self._td3_target(low, next_inputs, reward, batch.terminal, self.gamma, self.target_policy_noise, self.target_noise_clip)
+        inputs = self._low_inputs(batch)
+        penalty = None
+        self._n_low_critic_updates += 1
+        if self.gradient_penalty_coef > 0 and self.gcmr_active and self._n_low_critic_updates % self.gradient_penalty_freq == 0:
+            penalty = self.gradient_penalty_coef * self._gradient_penalty(batch, inputs, stats)
+        stats.setdefault("low_critic_loss", []).append(self._critic_step(low, inputs, batch.action, target, "low_critic_loss", penalty))
+        stats.setdefault("low_intrinsic_reward", []).append(float(reward.mean()))
+
+    def _gradient_penalty(self, batch: StepBatch, inputs: th.Tensor, stats: dict[str, list[float]]) -> th.Tensor:
+        """MGP on ``gradient_penalty_probes`` probe actions per batch state (see ``sb3_hrl.losses``)."""
+        k = self.gradient_penalty_probes
+        actions = probe_actions(inputs.shape[0] * k, self._dims[2], self._generator, self.device)
+        lipschitz = reward_lipschitz_bound(
+            self.dynamics,
+            self.subgoal_scheme,
+            batch.observation.repeat(k, 1),
+            batch.achieved_goal.repeat(k, 1),
+            batch.subgoal.repeat(k, 1),
+            actions,
+            self._generator,
+            self.low_reward_scale,
         )
-        stats = {"low_critic_loss": self._critic_step(low, inputs, batch.action, target, "low_critic_loss"), "low_intrinsic_reward": float(reward.mean())}
+        bound = gradient_bound(lipschitz, self._dims[2], self.gamma, self.gradient_penalty_bound_scale)
+        penalty = gradient_penalty(self.policy.low.critic, inputs.repeat(k, 1), actions, bound)
+        stats.setdefault("gradient_penalty", []).append(self._checked("gradient_penalty", penalty))
+        stats.setdefault("reward_lipschitz_bound", []).append(float(lipschitz))
+        return penalty
+
+    def _low_actor_update(self, batch: StepBatch, stats: dict[str, list[float]]) -> None:
+        """-Q1 of the low level, plus GCMR's rollout planning term on every ``rollout_planning_freq``-th update."""
+        low = self.policy.low
+        inputs = self._low_inputs(batch)
+        loss = -low.critic.q1(inputs, low.actor(inputs)).mean()
+        self._n_low_actor_updates += 1
+        planning_due = self._n_low_actor_updates % self.rollout_planning_freq == 0 and len(self.replay_buffer.high) > 0
+        if self.rollout_planning_coef > 0 and self.gcmr_active and planning_due:
+            planning = self._rollout_planning_loss()
+            stats.setdefault("osrp_loss", []).append(self._checked("osrp_loss", planning))
+            loss = loss + self.rollout_planning_coef * planning
+        stats.setdefault("low_actor_loss", []).append(self._apply_actor_loss(low, loss, "low_actor_loss"))
+
+    def _rollout_planning_loss(self) -> th.Tensor:
+        """OSRP on states and final goals of a high-level batch (see ``sb3_hrl.losses.rollout_planning_loss``)."""
+        batch = self.replay_buffer.high.sample(self.high_batch_size, self._generator)
+        low, high = self.subgoal_scheme.bounds(self.device)
+        return rollout_planning_loss(
+            self.policy,
+            self.dynamics,
+            batch.observation,
+            batch.achieved_goal,
+            batch.desired_goal,
+            self._generator,
+            subgoal_std=0.5 * (high - low) / 2,
+            target_noise=self.high_target_policy_noise,
+            target_noise_clip=self.high_target_noise_clip,
+        )
+
+    def _train_low(self, batch_size: int, update_actor: bool, stats: dict[str, list[float]]) -> None:
+        """One low-level gradient step: ``critic_updates_per_step`` critic updates while the penalty is on."""
+        n_critic = self.critic_updates_per_step if self.gradient_penalty_coef > 0 and self.gcmr_active else 1
+        for _ in range(n_critic):
+            batch = self.replay_buffer.low.sample(batch_size, self._generator)
+            self._low_critic_update(batch, stats)
         if update_actor:
-            stats["low_actor_loss"] = self._actor_step(low, inputs, "low_actor_loss")
-        return stats
+            self._low_actor_update(batch, stats)
 
     def _relabel(self, batch: SegmentBatch) -> tuple[th.Tensor, dict[str, float]]:
+        """The subgoal to replay each segment with: the correction's choice, softened when configured."""
         if self.correction == "none":
             return batch.subgoal, {}
-        subgoal, chosen = hiro_correction(
-            batch, self.subgoal_scheme, self.policy.low_action, self.n_correction_candidates, self._generator
+        context = RelabelContext(
+            self.subgoal_scheme,
+            self.policy.low_action,
+            self._generator,
+            self.n_correction_candidates,
+            getattr(self, "dynamics", None),
+            self.model_correction_rho,
         )
-        return subgoal, {"correction_changed_fraction": float((chosen != 0).float().mean())}
+        with th.no_grad():
+            relabeled = CORRECTIONS[self.correction](batch, context)
+            subgoal = soft_relabel(batch.subgoal, relabeled, self.soft_relabel_shift, self.subgoal_scheme, self.soft_relabel_norm)
+        shift = th.linalg.vector_norm(subgoal - batch.subgoal, dim=-1)
+        return subgoal, {"relabel_shift": float(shift.mean()), "correction_changed_fraction": float((shift > 1e-6).float().mean())}
 
     def _train_high(self, batch: SegmentBatch, update_actor: bool) -> dict[str, float]:
         high, policy = self.policy.high, self.policy
@@ -678,6 +897,46 @@ class HierarchicalTD3(TD3):
         self.logger.record("adjacency/n_cells", memory.n_cells)
         self.logger.record("adjacency/n_adjacent_pairs", memory.n_adjacent_pairs)
 
+    def dynamics_training_data(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """(state, action, state change) rows for a training round, per ``dynamics_kwargs['target']``.
+
+        ``"one_step"`` reads low-level transitions; ``"segment"`` reads high-level segments, pairing the first
+        action with the change over the whole segment (the reference code's model, used there as if it were
+        one-step). Up to ``max_samples`` rows are all used; past that, the latest ``recent_samples`` plus
+        ``max_samples`` drawn at random (the reference's 10,000 + 50,000).
+        """
+        data = self._dynamics_data
+        buffer = self.replay_buffer.low if data["target"] == "one_step" else self.replay_buffer.high
+        ring = buffer.ring
+        if len(ring) <= data["max_samples"]:
+            idx = th.arange(len(ring), device=self.device)
+        else:
+            idx = th.cat([ring.latest_indices(data["recent_samples"]), ring.sample_indices(data["max_samples"], self._generator)])
+        if data["target"] == "one_step":
+            rows = ring.rows(idx)
+            start = th.cat([rows["observation"], rows["achieved_goal"]], dim=-1)
+            end = th.cat([rows["next_observation"], rows["next_achieved_goal"]], dim=-1)
+            action = rows["action"]
+        else:
+            batch = buffer.batch(idx)
+            start = th.cat([batch.observation, batch.achieved_goal], dim=-1)
+            end = th.cat([batch.next_observation, batch.next_achieved_goal], dim=-1)
+            action = batch.actions[:, 0]
+        return start, action, end - start
+
+    def train_dynamics(self) -> None:
+        """One training round of the dynamics ensemble (called by ``DynamicsTrainingCallback``)."""
+        buffer = self.replay_buffer.low if self._dynamics_data["target"] == "one_step" else self.replay_buffer.high
+        if len(buffer) < 2:
+            return
+        self.policy.set_training_mode(True)
+        fit = self.dynamics.fit(*self.dynamics_training_data(), self._generator)
+        self.last_dynamics_fit = self.num_timesteps
+        self.logger.record("train/dynamics_nll", fit.nll)
+        self.logger.record("train/dynamics_holdout_mse", fit.holdout_mse)
+        self.logger.record("dynamics/epochs", fit.epochs)
+        self.logger.record("dynamics/n_samples", fit.n_samples)
+
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.policy.low.critic_optimizer, self.policy.high.critic_optimizer])
@@ -689,7 +948,7 @@ class HierarchicalTD3(TD3):
 
         for _ in range(gradient_steps):
             self._n_updates += 1
-            record(self._train_low(self.replay_buffer.low.sample(batch_size, self._generator), self._n_updates % self.policy_delay == 0))
+            self._train_low(batch_size, self._n_updates % self.policy_delay == 0, logs)
         # One high-level step per high_train_freq env steps since learning started (no catch-up burst).
         due = max(0, self.num_timesteps - self.learning_starts) // self.high_train_freq
         if len(self.replay_buffer.high) > 0:
@@ -730,6 +989,8 @@ class HierarchicalTD3(TD3):
             state_dicts += ["adjacency_network", "adjacency_optimizer"]
         if self.landmark_loss is not None:
             state_dicts += ["rnd", "rnd.optimizer"]
+        if self.uses_dynamics:
+            state_dicts += ["dynamics", "dynamics.optimizer"]
         return state_dicts, []
 
     @classmethod
