@@ -536,7 +536,7 @@ class HierarchicalTD3(TD3):
                 warnings.warn(
                     f"{name}={step} lies after the end of this run ({self._total_timesteps} steps): the feature it "
                     f"starts will not be used. Lower {name} or train longer.",
-                    stacklevel=3,
+                    stacklevel=5,  # the user's learn() call
                 )
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:

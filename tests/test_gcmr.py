@@ -1,0 +1,138 @@
+"""GCMR inside HierarchicalTD3: schedules, gating, logging, save/load and configuration errors."""
+
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.logger import KVWriter, Logger
+
+from goal_envs import PlaneGoalEnv
+from sb3_hrl import DynamicsTrainingCallback, HierarchicalTD3
+
+GCMR = dict(
+    policy_kwargs=dict(net_arch=[16, 16]),
+    batch_size=16,
+    high_batch_size=8,
+    subgoal_freq=4,
+    learning_starts=50,
+    correction="model",
+    soft_relabel_shift=1.0,
+    gradient_penalty_coef=1.0,
+    gradient_penalty_probes=2,
+    rollout_planning_coef=1e-2,
+    rollout_planning_freq=3,
+    dynamics_start_step=150,
+    dynamics_train_freq=100,
+    gcmr_start_step=200,
+    dynamics_kwargs=dict(hidden_size=16, max_epochs=3, batch_size=64),
+    seed=0,
+)
+
+
+class Recorder(KVWriter):
+    """Keeps every value the logger dumps."""
+
+    def __init__(self) -> None:
+        self.values: dict[str, float] = {}
+
+    def write(self, key_values: dict, key_excluded: dict, step: int = 0) -> None:
+        self.values.update(key_values)
+
+
+def test_gcmr_trains_on_its_schedule_and_logs_every_key() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **GCMR)
+    recorder = Recorder()
+    model.set_logger(Logger(folder=None, output_formats=[recorder]))
+    model.learn(199)
+    # before gcmr_start_step: one critic update per gradient step, model trained once at step 150
+    assert model._n_low_critic_updates == model._n_updates
+    assert model.dynamics.is_trained and model.last_dynamics_fit == 150
+    critic_updates, steps = model._n_low_critic_updates, model._n_updates
+    model.learn(101, reset_num_timesteps=False)
+    logged = {**recorder.values, **model.logger.name_to_value}
+    assert model.last_dynamics_fit == 250
+    # active: critic_updates_per_step = 5 critic updates per gradient step
+    assert model._n_low_critic_updates - critic_updates == 5 * (model._n_updates - steps)
+    for key in (
+        "train/dynamics_nll",
+        "train/dynamics_holdout_mse",
+        "train/relabel_shift",
+        "train/gradient_penalty",
+        "train/reward_lipschitz_bound",
+        "train/osrp_loss",
+    ):
+        assert key in logged and logged[key] == logged[key], key  # present and not NaN
+    assert logged["train/reward_lipschitz_bound"] > 0
+
+
+def test_the_dynamics_callback_is_added_once() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "dynamics_start_step": 10_000})
+    own = DynamicsTrainingCallback(train_freq=30, start_step=60)
+    model.learn(100, callback=CallbackList([own]))
+    assert model.last_dynamics_fit == 90  # the given schedule (60, 90), not the model's
+    assert model.dynamics.is_trained
+
+
+def test_save_and_load_keep_the_ensemble_and_its_scaler(tmp_path) -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **GCMR)
+    model.learn(160)
+    model.save(tmp_path / "gcmr.zip")
+    loaded = HierarchicalTD3.load(tmp_path / "gcmr.zip", env=PlaneGoalEnv())
+    saved_state, loaded_state = model.dynamics.state_dict(), loaded.dynamics.state_dict()
+    assert {"input_mean", "input_std", "state_low", "state_high", "n_fits"} <= set(loaded_state)
+    for key, value in saved_state.items():
+        assert th.equal(value, loaded_state[key]), key
+    assert loaded.dynamics.is_trained and loaded.last_dynamics_fit == model.last_dynamics_fit
+    saved_opt = model.dynamics.optimizer.state_dict()["state"]
+    loaded_opt = loaded.dynamics.optimizer.state_dict()["state"]
+    assert th.equal(saved_opt[0]["exp_avg"], loaded_opt[0]["exp_avg"])
+
+
+@pytest.mark.filterwarnings("ignore:.*lies after the end")
+def test_segment_target_pairs_the_first_action_with_the_whole_segment_change() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "dynamics_kwargs": {"target": "segment"}})
+    model.learn(60)
+    state, action, delta = model.dynamics_training_data()
+    high = model.replay_buffer.high
+    assert state.shape[0] == len(high)
+    batch = high.batch(th.arange(len(high)))
+    assert th.equal(action, batch.actions[:, 0])
+    assert th.allclose(delta[:, 1:], batch.next_achieved_goal - batch.achieved_goal)
+
+
+@pytest.mark.filterwarnings("ignore:.*lies after the end")
+def test_one_step_target_uses_the_latest_and_random_rows_past_max_samples() -> None:
+    model = HierarchicalTD3(
+        "MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "dynamics_kwargs": {"max_samples": 30, "recent_samples": 10}}
+    )
+    model.learn(60)
+    state, action, delta = model.dynamics_training_data()
+    assert state.shape == (40, 3) and action.shape == (40, 2)
+    low = model.replay_buffer.low.ring.data
+    assert th.equal(action[:10], low["action"][59 - th.arange(10)])
+    latest = 59 - th.arange(10)
+    assert th.allclose(delta[:10, 1:], low["next_achieved_goal"][latest] - low["achieved_goal"][latest])
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        (dict(correction="mopc"), "correction"),
+        (dict(soft_relabel_norm="row"), "soft_relabel_norm"),
+        (dict(correction="none", soft_relabel_shift=5.0), "soft_relabel_shift"),
+        (dict(dynamics_kwargs={"hiden_size": 8}), r"dynamics_kwargs \['hiden_size'\]"),
+        (dict(dynamics_kwargs={"target": "two_step"}), "target"),
+        (dict(gradient_penalty_coef=-1.0), "gradient_penalty_coef"),
+        (dict(model_correction_rho=1.5), "model_correction_rho"),
+        (dict(critic_updates_per_step=0), "critic_updates_per_step"),
+    ],
+)
+def test_bad_gcmr_configuration_is_a_clear_error(kwargs: dict, message: str) -> None:
+    with pytest.raises(ValueError, match=message):
+        HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **kwargs)
+
+
+def test_a_start_step_after_the_budget_warns() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "gcmr_start_step": 10_000})
+    with pytest.warns(UserWarning, match="gcmr_start_step=10000") as caught:
+        model.learn(20)
+    assert all(w.filename == __file__ for w in caught)  # points at the learn() call
