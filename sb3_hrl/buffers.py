@@ -11,7 +11,7 @@ a non-Markov target). Only a true termination of the env is terminal.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 import torch as th
@@ -77,6 +77,11 @@ class StepBatch:
     next_observation: th.Tensor
     next_achieved_goal: th.Tensor
     terminal: th.Tensor
+
+    def chunks(self, n: int) -> list[StepBatch]:
+        """Split into ``n`` equal consecutive minibatches (one sample draw serves several updates)."""
+        parts = [getattr(self, field.name).chunk(n) for field in fields(self)]
+        return [StepBatch(*chunk) for chunk in zip(*parts)]
 
 
 @dataclass

@@ -98,7 +98,7 @@ class DynamicsEnsemble(nn.Module):
         self.register_buffer("state_low", th.full((state_dim,), -th.inf))
         self.register_buffer("state_high", th.full((state_dim,), th.inf))
         self.register_buffer("n_fits", th.zeros((), dtype=th.long))
-        self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate)
+        self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate, fused=True)
 
     @property
     def is_trained(self) -> bool:

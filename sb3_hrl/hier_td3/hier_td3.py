@@ -696,20 +696,23 @@ class HierarchicalTD3(TD3):
     def _low_inputs(self, batch: StepBatch) -> th.Tensor:
         return self.policy.low_input(batch.observation, self.subgoal_scheme.low_level_goal(batch.subgoal, batch.achieved_goal))
 
-    def _low_critic_update(self, batch: StepBatch, stats: dict[str, list[float]]) -> None:
-        """TD update of the low-level twin critic; GCMR's gradient penalty on every ``gradient_penalty_freq``-th."""
+    def _low_targets(self, batch: StepBatch) -> tuple[th.Tensor, th.Tensor]:
+        """Intrinsic rewards and TD targets of a low-level batch."""
         scheme, low = self.subgoal_scheme, self.policy.low
         reward = self.low_reward_scale * scheme.intrinsic_reward(batch.subgoal, batch.achieved_goal, batch.next_achieved_goal)
         next_subgoal = scheme.transition(batch.subgoal, batch.achieved_goal, batch.next_achieved_goal)
         next_inputs = self.policy.low_input(batch.next_observation, scheme.low_level_goal(next_subgoal, batch.next_achieved_goal))
         target = self._td3_target(low, next_inputs, reward, batch.terminal, self.gamma, self.target_policy_noise, self.target_noise_clip)
+        return reward, target
+
+    def _low_critic_update(self, batch: StepBatch, target: th.Tensor, stats: dict[str, list[float]]) -> None:
+        """TD update of the low-level twin critic; GCMR's gradient penalty on every ``gradient_penalty_freq``-th."""
         inputs = self._low_inputs(batch)
         penalty = None
         self._n_low_critic_updates += 1
         if self.gradient_penalty_coef > 0 and self.gcmr_active and self._n_low_critic_updates % self.gradient_penalty_freq == 0:
             penalty = self.gradient_penalty_coef * self._gradient_penalty(batch, inputs, stats)
-        stats.setdefault("low_critic_loss", []).append(self._critic_step(low, inputs, batch.action, target, "low_critic_loss", penalty))
-        stats.setdefault("low_intrinsic_reward", []).append(float(reward.mean()))
+        stats.setdefault("low_critic_loss", []).append(self._critic_step(self.policy.low, inputs, batch.action, target, "low_critic_loss", penalty))
 
     def _gradient_penalty(self, batch: StepBatch, inputs: th.Tensor, stats: dict[str, list[float]]) -> th.Tensor:
         """MGP on ``gradient_penalty_probes`` probe actions per batch state (see ``sb3_hrl.losses``)."""
@@ -761,13 +764,19 @@ class HierarchicalTD3(TD3):
         )
 
     def _train_low(self, batch_size: int, update_actor: bool, stats: dict[str, list[float]]) -> None:
-        """One low-level gradient step: ``critic_updates_per_step`` critic updates while the penalty is on."""
+        """One low-level gradient step: ``critic_updates_per_step`` critic updates while the penalty is on.
+
+        The target networks only move at the actor update, so the TD targets of all the step's critic
+        minibatches are computed in one batched pass (the same values as one pass per minibatch).
+        """
         n_critic = self.critic_updates_per_step if self.gradient_penalty_coef > 0 and self.gcmr_active else 1
-        for _ in range(n_critic):
-            batch = self.replay_buffer.low.sample(batch_size, self._generator)
-            self._low_critic_update(batch, stats)
+        batch = self.replay_buffer.low.sample(n_critic * batch_size, self._generator)
+        reward, target = self._low_targets(batch)
+        stats.setdefault("low_intrinsic_reward", []).append(float(reward.mean()))
+        for minibatch, minibatch_target in zip(batch.chunks(n_critic), target.chunk(n_critic)):
+            self._low_critic_update(minibatch, minibatch_target, stats)
         if update_actor:
-            self._low_actor_update(batch, stats)
+            self._low_actor_update(minibatch, stats)
 
     def _relabel(self, batch: SegmentBatch) -> tuple[th.Tensor, dict[str, float]]:
         """The subgoal to replay each segment with: the correction's choice, softened when configured."""
