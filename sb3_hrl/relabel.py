@@ -125,6 +125,7 @@ def model_rollout(
     :param steps: Number of low-level steps c.
     :param real_observations: Stored observations after each step [N, steps, obs] (needed when rho > 0).
     :param real_achieved_goals: Stored achieved goals after each step [N, steps, g] (needed when rho > 0).
+    :raises FloatingPointError: when the model predicts a non-finite state.
     """
     obs_dim = observation.shape[-1]
     obs, ag = observation, achieved_goal
@@ -139,7 +140,13 @@ def model_rollout(
             state = (1.0 - weight) * state + weight * real
         obs, ag = state[:, :obs_dim], state[:, obs_dim:]
         goals.append(ag)
-    return Rollout(th.stack(actions, dim=1), th.stack(goals, dim=1))
+    rollout = Rollout(th.stack(actions, dim=1), th.stack(goals, dim=1))
+    if not bool(th.isfinite(rollout.achieved_goals).all()):
+        raise FloatingPointError(
+            "The dynamics model predicted a non-finite state in a relabeling rollout; the batch was not used. "
+            "Check the observations for extreme values or retrain the model."
+        )
+    return rollout
 
 
 def model_action_log_likelihood(batch: SegmentBatch, candidates: th.Tensor, ctx: RelabelContext) -> th.Tensor:

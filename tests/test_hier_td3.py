@@ -324,6 +324,33 @@ def test_non_finite_values_stop_training_with_a_message_and_untouched_weights() 
         HierarchicalTD3("MultiInputPolicy", _NaNObservationEnv(), **SMALL).learn(20)
 
 
+def test_skip_mode_skips_non_finite_updates_and_keeps_training() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", _NaNRewardEnv(), learning_starts=5, high_train_freq=1, on_non_finite="skip", **SMALL)
+    model.learn(100)
+    assert model._n_skipped_updates > 0 and model.logger.name_to_value["train/skipped_updates"] == model._n_skipped_updates
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+    assert np.isfinite(model.logger.name_to_value["train/low_critic_loss"])  # the low level's reward is intrinsic
+
+
+class _BrokenDynamics:
+    is_trained = True
+
+    def predict(self, state: th.Tensor, action: th.Tensor, generator: th.Generator) -> th.Tensor:
+        return th.full_like(state, float("nan"))
+
+
+def test_a_non_finite_model_prediction_is_named() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), correction="model", learning_starts=20, **SMALL)
+    model.learn(30)
+    model.dynamics = _BrokenDynamics()
+    batch = model.replay_buffer.high.sample(4, model._generator)
+    with pytest.raises(FloatingPointError, match="correction='model' at step 30: The dynamics model predicted a non-finite"):
+        model._relabel(batch)
+    model.on_non_finite = "skip"
+    subgoal, _ = model._relabel(batch)
+    assert th.equal(subgoal, batch.subgoal) and model._n_skipped_updates == 1
+
+
 def test_a_fixed_seed_gives_identical_training() -> None:
     def run() -> tuple[dict, list[th.Tensor]]:
         model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**SMALL, "seed": 7}, **GUIDED, **PRESETS["aclg"])

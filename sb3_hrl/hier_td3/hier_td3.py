@@ -168,6 +168,9 @@ class HierarchicalTD3(TD3):
     :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
     :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
         has been trained (``correction="model"`` uses the model as soon as it is trained).
+    :param on_non_finite: What a NaN or inf loss does: ``"raise"`` stops training with a FloatingPointError
+        naming the loss (the weights stay those of the previous step); ``"skip"`` skips that update (a relabeling
+        whose model rollout diverged keeps the stored subgoals) and counts it in ``train/skipped_updates``.
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": HierarchicalPolicy}
@@ -241,6 +244,7 @@ class HierarchicalTD3(TD3):
         dynamics_start_step: int = 20_000,
         dynamics_train_freq: int = 2000,
         gcmr_start_step: int = 20_000,
+        on_non_finite: str = "raise",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -323,6 +327,8 @@ class HierarchicalTD3(TD3):
         self.dynamics_start_step = dynamics_start_step
         self.dynamics_train_freq = dynamics_train_freq
         self.gcmr_start_step = gcmr_start_step
+        self.on_non_finite = on_non_finite
+        self._n_skipped_updates = 0
         self._n_high_updates = 0
         self._n_low_critic_updates = 0
         self._n_low_actor_updates = 0
@@ -338,6 +344,8 @@ class HierarchicalTD3(TD3):
     def _check_config(self) -> None:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"Unknown correction={self.correction!r}: use one of {tuple(CORRECTIONS)}.")
+        if self.on_non_finite not in ("raise", "skip"):
+            raise ValueError(f"Unknown on_non_finite={self.on_non_finite!r}: use 'raise' or 'skip'.")
         if self.soft_relabel_norm not in SOFT_RELABEL_NORMS:
             raise ValueError(f"Unknown soft_relabel_norm={self.soft_relabel_norm!r}: use one of {SOFT_RELABEL_NORMS}.")
         if self.soft_relabel_shift > 0 and self.correction == "none":
@@ -656,14 +664,17 @@ class HierarchicalTD3(TD3):
             return reward + (1.0 - terminal) * gamma * next_q
 
     def _checked(self, name: str, loss: th.Tensor) -> float:
-        """The loss as a float; a NaN or inf stops training before it reaches the weights."""
+        """The loss as a float. A NaN or inf never reaches the weights: it stops training
+        (``on_non_finite="raise"``) or the caller skips the update (``"skip"``, counted in ``train/skipped_updates``)."""
         value = float(loss.item())
         if not np.isfinite(value):
-            raise FloatingPointError(
-                f"{name} is {value} at step {self.num_timesteps}; training stopped before the update, so the "
-                "weights are those of the previous step. Check the env's observations and rewards, or lower the "
-                "learning rates."
-            )
+            if self.on_non_finite == "raise":
+                raise FloatingPointError(
+                    f"{name} is {value} at step {self.num_timesteps}; training stopped before the update, so the "
+                    "weights are those of the previous step. Check the env's observations and rewards, or lower the "
+                    "learning rates (on_non_finite='skip' skips such updates instead)."
+                )
+            self._n_skipped_updates += 1
         return value
 
     def _critic_step(
@@ -674,6 +685,8 @@ class HierarchicalTD3(TD3):
         td_loss = sum(loss_fn(q.squeeze(1), target) for q in level.critic(inputs, actions))
         value = self._checked(name, td_loss)
         loss = td_loss if extra is None else td_loss + extra
+        if not (np.isfinite(value) and np.isfinite(self._checked(f"{name} with its penalty", loss))):
+            return value
         level.critic_optimizer.zero_grad()
         loss.backward()
         level.critic_optimizer.step()
@@ -686,6 +699,8 @@ class HierarchicalTD3(TD3):
         (critics, the other level, the dynamics model) are judges here, not learners.
         """
         value = self._checked(name, loss)
+        if not np.isfinite(value):
+            return value
         level.actor_optimizer.zero_grad()
         loss.backward(inputs=list(level.actor.parameters()))
         level.actor_optimizer.step()
@@ -791,7 +806,13 @@ class HierarchicalTD3(TD3):
             self.model_correction_rho,
         )
         with th.no_grad():
-            relabeled = CORRECTIONS[self.correction](batch, context)
+            try:
+                relabeled = CORRECTIONS[self.correction](batch, context)
+            except FloatingPointError as error:
+                if self.on_non_finite == "raise":
+                    raise FloatingPointError(f"correction={self.correction!r} at step {self.num_timesteps}: {error}") from error
+                self._n_skipped_updates += 1
+                relabeled = batch.subgoal
             subgoal = soft_relabel(batch.subgoal, relabeled, self.soft_relabel_shift, self.subgoal_scheme, self.soft_relabel_norm)
         shift = th.linalg.vector_norm(subgoal - batch.subgoal, dim=-1)
         return subgoal, {"relabel_shift": float(shift.mean()), "correction_changed_fraction": float((shift > 1e-6).float().mean())}
@@ -970,8 +991,11 @@ class HierarchicalTD3(TD3):
             self._train_adjacency()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/n_high_updates", self._n_high_updates, exclude="tensorboard")
+        if self.on_non_finite == "skip":
+            self.logger.record("train/skipped_updates", self._n_skipped_updates)
         for key, values in logs.items():
-            self.logger.record(key if "/" in key else f"train/{key}", float(np.mean(values)))
+            finite = [value for value in values if np.isfinite(value)]
+            self.logger.record(key if "/" in key else f"train/{key}", float(np.mean(finite)) if finite else float("nan"))
 
     # ---------------------------------------------------------------- save / load
     def _excluded_save_params(self) -> list[str]:
