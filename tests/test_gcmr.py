@@ -124,6 +124,8 @@ def test_one_step_target_uses_the_latest_and_random_rows_past_max_samples() -> N
         (dict(gradient_penalty_coef=-1.0), "gradient_penalty_coef"),
         (dict(model_correction_rho=1.5), "model_correction_rho"),
         (dict(critic_updates_per_step=0), "critic_updates_per_step"),
+        (dict(dynamics_kwargs="dict(hidden_size=8)"), "dynamics_kwargs must be a dict.*mapping"),
+        (dict(on_non_finite="ignore"), "on_non_finite"),
     ],
 )
 def test_bad_gcmr_configuration_is_a_clear_error(kwargs: dict, message: str) -> None:

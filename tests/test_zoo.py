@@ -16,6 +16,8 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
 
 ENV_ID = "PointMazeU-v0"
 
@@ -228,3 +230,113 @@ def test_optimize_runs_a_trial(tmp_path: Path) -> None:
     )  # fmt: skip
     (report,) = (logs / "hier_td3").glob(f"report_{ENV_ID}_*.csv")
     assert "params_subgoal_freq" in report.read_text().splitlines()[0]
+
+
+RESUME_CONFIG = f"""
+{ENV_ID}:
+  n_timesteps: 100000
+  policy: 'MultiInputPolicy'
+  policy_kwargs: "dict(net_arch=[16])"
+  learning_starts: 100
+  batch_size: 32
+  high_batch_size: 16
+  subgoal_range: 10.0
+  adjacency_coef: 1.0
+  adjacency_train_freq: 300
+  adjacency_epochs: 1
+  landmark_loss: 'aclg'
+  n_coverage_landmarks: 4
+  n_novelty_landmarks: 4
+  landmark_start_step: 300
+  landmark_initial_samples: 50
+  landmark_refresh_freq: 100
+  correction: 'model'
+  gradient_penalty_coef: 1.0
+  gradient_penalty_probes: 2
+  rollout_planning_coef: 0.001
+  dynamics_start_step: 300
+  dynamics_train_freq: 300
+  gcmr_start_step: 300
+  dynamics_kwargs: {{hidden_size: 16, max_epochs: 2}}
+"""
+
+
+def _state(path: Path) -> tuple[int, dict, dict]:
+    """Step counter, every saved network/optimizer state and the landmark/adjacency memories of a zip."""
+    from sb3_hrl import HierarchicalTD3
+
+    model = HierarchicalTD3.load(path, device="cpu")
+    memories = {
+        "cells": model.adjacency_memory.n_cells,
+        "pairs": model.adjacency_memory.n_adjacent_pairs,
+        "novelty": model.novelty_queue.observations.clone(),
+        "landmarks": model.landmark_graph.landmarks.clone(),
+    }
+    return model.num_timesteps, model.get_parameters(), memories
+
+
+def _assert_same(a: object, b: object) -> None:
+    if isinstance(a, dict):
+        assert a.keys() == b.keys()
+        for key in a:
+            _assert_same(a[key], b[key])
+    elif hasattr(a, "shape"):
+        assert a.shape == b.shape and bool((a == b).all())
+    else:
+        assert a == b
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_continues_from_the_checkpoint(tmp_path: Path) -> None:
+    """Kill a zoo run mid-way; ``-i`` on its last checkpoint continues the counter, weights and buffers."""
+    import pickle
+    import signal
+    import time
+
+    (tmp_path / "resume.yml").write_text(RESUME_CONFIG)
+    logs = tmp_path / "logs"
+    args = ("-m", "rl_zoo3.train", *ZOO_ARGS, "-conf", "resume.yml", "-f", str(logs), "--seed", "0", "--save-replay-buffer")
+    first = logs / "hier_td3" / f"{ENV_ID}_1"
+    process = subprocess.Popen([sys.executable, *args, "--save-freq", "400"], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 600
+        while not (first / "rl_model_replay_buffer_800_steps.pkl").exists():
+            assert process.poll() is None, process.stderr.read().decode()[-3000:]
+            assert time.monotonic() < deadline, "no second checkpoint within 10 minutes"
+            time.sleep(0.5)
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    assert not list(first.glob(f"{ENV_ID}.zip"))  # killed: no end-of-run save
+    # the newest checkpoint with its buffers is complete (written through a temporary file, then renamed)
+    steps = max(int(p.name.split("_")[-2]) for p in first.glob("rl_model_replay_buffer_*_steps.pkl"))
+    checkpoint = first / f"rl_model_{steps}_steps.zip"
+    saved_steps, saved_params, saved_memories = _state(checkpoint)
+    assert saved_steps == steps
+    with open(first / f"rl_model_replay_buffer_{steps}_steps.pkl", "rb") as file:
+        saved_buffer = pickle.load(file)
+
+    # resume with nothing left to train: the model and buffers come back exactly as checkpointed
+    run_python(tmp_path, *args, "-i", str(checkpoint), "-n", str(steps), timeout=600)
+    second = logs / "hier_td3" / f"{ENV_ID}_2"
+    resumed_steps, resumed_params, resumed_memories = _state(second / f"{ENV_ID}.zip")
+    assert resumed_steps == steps
+    _assert_same(resumed_params, saved_params)
+    _assert_same(resumed_memories, saved_memories)
+    assert "dynamics" in saved_params and "adjacency_network" in saved_params and "rnd" in saved_params
+    with open(second / "replay_buffer.pkl", "rb") as file:
+        resumed_buffer = pickle.load(file)
+    _assert_same(resumed_buffer.low.ring.data, saved_buffer.low.ring.data)
+    _assert_same(resumed_buffer.high.ring.data, saved_buffer.high.ring.data)
+
+    # resume with 200 more steps: the counter and the buffers continue
+    run_python(tmp_path, *args, "-i", str(checkpoint), "-n", str(steps + 200), timeout=600)
+    third = logs / "hier_td3" / f"{ENV_ID}_3"
+    assert _state(third / f"{ENV_ID}.zip")[0] == steps + 200
+    with open(third / "replay_buffer.pkl", "rb") as file:
+        continued = pickle.load(file)
+    # SB3 runs callbacks before it stores the step's transition: a checkpoint at step N holds N - 1 of them
+    kept = len(saved_buffer.low)
+    assert kept == steps - 1 and len(continued.low) == kept + 200
+    for key, rows in saved_buffer.low.ring.data.items():
+        assert bool((continued.low.ring.data[key][:kept] == rows[:kept]).all()), key

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import re
 import warnings
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -137,6 +138,87 @@ def _with_evaluation_env_goal(create_envs: Callable[..., VecEnv]) -> Callable[..
     return _marked(wrapper)
 
 
+_CHECKPOINT = re.compile(r"^(?P<prefix>.*)_(?P<steps>\d+)_steps\.zip$")
+
+
+def checkpoint_replay_buffer(model_path: str | Path) -> Path | None:
+    """The replay buffer that ``CheckpointCallback`` wrote with the checkpoint ``<prefix>_<N>_steps.zip``."""
+    match = _CHECKPOINT.match(Path(model_path).name)
+    if match is None:
+        return None
+    return Path(model_path).with_name(f"{match['prefix']}_replay_buffer_{match['steps']}_steps.pkl")
+
+
+def _with_checkpointed_buffers(create_callbacks: Callable[..., None]) -> Callable[..., None]:
+    """Wrap ``ExperimentManager.create_callbacks``: with ``--save-replay-buffer``, hier_td3's ``--save-freq``
+    checkpoints carry both levels' buffers (the zoo saves buffers only at the end of a run)."""
+
+    @functools.wraps(create_callbacks)
+    def wrapper(self: Any) -> None:
+        create_callbacks(self)
+        if self.algo == ALGO_NAME and self.save_replay_buffer:
+            from stable_baselines3.common.callbacks import CheckpointCallback
+
+            for callback in self.callbacks:
+                if isinstance(callback, CheckpointCallback):
+                    callback.save_replay_buffer = True
+
+    return _marked(wrapper)
+
+
+def _with_checkpoint_buffer(load: Callable[..., BaseAlgorithm]) -> Callable[..., BaseAlgorithm]:
+    """Wrap ``ExperimentManager._load_pretrained_agent``: ``-i .../rl_model_<N>_steps.zip`` of hier_td3 also
+    loads the buffers saved with that checkpoint (the zoo looks only for the end-of-run replay_buffer.pkl)."""
+
+    @functools.wraps(load)
+    def wrapper(self: Any, hyperparams: dict[str, Any], env: VecEnv) -> BaseAlgorithm:
+        model = load(self, hyperparams, env)
+        buffer = checkpoint_replay_buffer(self.trained_agent) if self.algo == ALGO_NAME else None
+        if buffer is not None:
+            if buffer.exists():
+                print(f"sb3-hrl: loading the checkpoint's replay buffers from {buffer}")
+                model.load_replay_buffer(buffer)
+            else:
+                warnings.warn(
+                    f"{buffer} does not exist, so training resumes with the buffers of {self.trained_agent}'s "
+                    "folder end-of-run file if any, else empty ones: checkpoint with --save-replay-buffer to keep them.",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+        return model
+
+    return _marked(wrapper)
+
+
+def _with_resumed_step_counter(learn: Callable[..., None]) -> Callable[..., None]:
+    """Wrap ``ExperimentManager.learn``: a hier_td3 run started with ``-i`` resumes rather than restarts.
+
+    The zoo calls ``model.learn(n_timesteps)``, which resets the step counter; HierarchicalTD3's schedules
+    (warm-up, high-level cadence, landmark, dynamics and GCMR start steps) read that counter, so a resumed run
+    would replay its warm-up. Here the counter continues from the checkpoint and ``-n`` is the total budget:
+    the run trains the steps still missing.
+    """
+
+    @functools.wraps(learn)
+    def wrapper(self: Any, model: BaseAlgorithm) -> None:
+        if self.algo != ALGO_NAME or not self.trained_agent or model.num_timesteps == 0:
+            return learn(self, model)
+        remaining = max(self.n_timesteps - model.num_timesteps, 0)
+        print(f"sb3-hrl: resuming at step {model.num_timesteps}, training {remaining} more up to -n {self.n_timesteps}")
+        model_learn = model.learn
+        model.learn = functools.partial(_learn_remaining, model_learn, remaining)  # type: ignore[method-assign]
+        try:
+            learn(self, model)
+        finally:
+            del model.learn
+
+    return _marked(wrapper)
+
+
+def _learn_remaining(model_learn: Callable[..., Any], remaining: int, total_timesteps: int, **kwargs: Any) -> Any:
+    return model_learn(remaining, reset_num_timesteps=False, **kwargs)
+
+
 def patch_exp_manager(exp_manager: ModuleType) -> None:
     """Patch the class, so ``train``'s and every other caller's instances see it."""
     manager = exp_manager.ExperimentManager
@@ -144,3 +226,9 @@ def patch_exp_manager(exp_manager: ModuleType) -> None:
         manager.__init__ = _with_default_config(manager.__init__)
     if not _is_patched(manager.create_envs):
         manager.create_envs = _with_evaluation_env_goal(manager.create_envs)
+    if not _is_patched(manager.create_callbacks):
+        manager.create_callbacks = _with_checkpointed_buffers(manager.create_callbacks)
+    if not _is_patched(manager._load_pretrained_agent):
+        manager._load_pretrained_agent = _with_checkpoint_buffer(manager._load_pretrained_agent)
+    if not _is_patched(manager.learn):
+        manager.learn = _with_resumed_step_counter(manager.learn)

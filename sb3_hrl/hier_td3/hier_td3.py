@@ -323,6 +323,11 @@ class HierarchicalTD3(TD3):
         self.critic_updates_per_step = critic_updates_per_step
         self.rollout_planning_coef = rollout_planning_coef
         self.rollout_planning_freq = rollout_planning_freq
+        if dynamics_kwargs is not None and not isinstance(dynamics_kwargs, dict):
+            raise ValueError(
+                f"dynamics_kwargs must be a dict, got {type(dynamics_kwargs).__name__} {dynamics_kwargs!r} (in a zoo "
+                "YAML file write it as a mapping, e.g. 'dynamics_kwargs: {hidden_size: 256}', not as a string)."
+            )
         self.dynamics_kwargs = dict(dynamics_kwargs or {})
         self.dynamics_start_step = dynamics_start_step
         self.dynamics_train_freq = dynamics_train_freq
