@@ -340,3 +340,13 @@ def test_sigkill_then_resume_continues_from_the_checkpoint(tmp_path: Path) -> No
     assert kept == steps - 1 and len(continued.low) == kept + 200
     for key, rows in saved_buffer.low.ring.data.items():
         assert bool((continued.low.ring.data[key][:kept] == rows[:kept]).all()), key
+
+
+def test_a_bad_value_in_a_zoo_config_names_the_key(tmp_path: Path) -> None:
+    (tmp_path / "bad.yml").write_text(f"{ENV_ID}:\n  policy: 'MultiInputPolicy'\n  n_timesteps: 100\n  correction: 'mopc'\n")
+    result = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.train", *ZOO_ARGS, "-conf", "bad.yml", "-f", str(tmp_path / "logs")],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert result.returncode != 0
+    assert result.stderr.strip().splitlines()[-1].startswith("ValueError: Unknown correction='mopc': use one of")
