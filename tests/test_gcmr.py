@@ -138,3 +138,15 @@ def test_a_start_step_after_the_budget_warns() -> None:
     with pytest.warns(UserWarning, match="gcmr_start_step=10000") as caught:
         model.learn(20)
     assert all(w.filename == __file__ for w in caught)  # points at the learn() call
+
+
+def test_loading_with_other_features_is_a_clear_error(tmp_path) -> None:
+    HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **GCMR).save(tmp_path / "gcmr.zip")
+    with pytest.raises(ValueError, match=r"correction .model. -> .hiro., gradient_penalty_coef 1.0 -> 0.0, rollout_planning_coef"):
+        HierarchicalTD3.load(tmp_path / "gcmr.zip", correction="hiro", gradient_penalty_coef=0.0, rollout_planning_coef=0.0)
+    HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), policy_kwargs=dict(net_arch=[8])).save(tmp_path / "hiro.zip")
+    with pytest.raises(ValueError, match="correction 'hiro' -> 'model'.*cannot be switched"):
+        HierarchicalTD3.load(tmp_path / "hiro.zip", correction="model")
+    # an override that keeps the networks is fine
+    loaded = HierarchicalTD3.load(tmp_path / "gcmr.zip", gradient_penalty_coef=3.0)
+    assert loaded.gradient_penalty_coef == 3.0 and loaded.uses_dynamics

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import io
 import os
 import pathlib
@@ -469,7 +470,7 @@ class HierarchicalTD3(TD3):
     @property
     def uses_dynamics(self) -> bool:
         """Whether a GCMR component (or the foresight correction) needs the dynamics model."""
-        return self.correction in MODEL_CORRECTIONS or self.gradient_penalty_coef > 0 or self.rollout_planning_coef > 0
+        return "dynamics" in auxiliary_networks(vars(self))
 
     @property
     def gcmr_active(self) -> bool:
@@ -487,7 +488,7 @@ class HierarchicalTD3(TD3):
     @property
     def uses_adjacency(self) -> bool:
         """Whether the adjacency network is trained: HRAC's constraint or HIGL's landmark hinge needs it."""
-        return self.adjacency_coef > 0 or self.landmark_loss == "higl"
+        return "adjacency_network" in auxiliary_networks(vars(self))
 
     def _setup_guidance(self) -> None:
         """Networks (weights come from the zip on load) and, unless loaded, the memories of HRAC/HIGL/ACLG."""
@@ -1023,13 +1024,7 @@ class HierarchicalTD3(TD3):
             "policy.low.actor_optimizer",
             "policy.low.critic_optimizer",
         ]
-        if self.uses_adjacency:
-            state_dicts += ["adjacency_network", "adjacency_optimizer"]
-        if self.landmark_loss is not None:
-            state_dicts += ["rnd", "rnd.optimizer"]
-        if self.uses_dynamics:
-            state_dicts += ["dynamics", "dynamics.optimizer"]
-        return state_dicts, []
+        return state_dicts + auxiliary_networks(vars(self)), []
 
     @classmethod
     def load(  # type: ignore[override]
@@ -1042,9 +1037,10 @@ class HierarchicalTD3(TD3):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> SelfHierarchicalTD3:
-        """SB3's ``load``, after checking that the zip was saved by a HierarchicalTD3 (a clear error otherwise)."""
+        """SB3's ``load``, after checking that the zip was saved by a HierarchicalTD3 and that ``kwargs`` keep
+        the features it was saved with (a clear error otherwise, before anything is built)."""
         if not isinstance(path, io.BufferedIOBase):
-            data, _, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
+            data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
             if data is None:
                 raise ValueError(f"{path} holds no model data: the file is truncated or was not written by save().")
             policy_class = data.get("policy_class")
@@ -1054,6 +1050,7 @@ class HierarchicalTD3(TD3):
                     f"{path} was not saved by HierarchicalTD3 (its policy is {saved_by}); load it with the "
                     "algorithm that saved it."
                 )
+            _check_features_kept(path, data, params or {}, kwargs)
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
     def save(
@@ -1085,6 +1082,41 @@ class HierarchicalTD3(TD3):
             )
         buffer.device = self.device
         self.replay_buffer = buffer
+
+
+FEATURE_SWITCHES = ("correction", "adjacency_coef", "landmark_loss", "gradient_penalty_coef", "rollout_planning_coef")
+"""The arguments that decide which auxiliary networks a model has."""
+
+
+def auxiliary_networks(settings: dict[str, Any]) -> list[str]:
+    """State dicts beyond the policy that a model with these settings trains and saves (one place decides)."""
+    names = []
+    if settings["adjacency_coef"] > 0 or settings["landmark_loss"] == "higl":
+        names += ["adjacency_network", "adjacency_optimizer"]
+    if settings["landmark_loss"] is not None:
+        names += ["rnd", "rnd.optimizer"]
+    gcmr_terms = settings["gradient_penalty_coef"] > 0 or settings["rollout_planning_coef"] > 0
+    if settings["correction"] in MODEL_CORRECTIONS or gcmr_terms:
+        names += ["dynamics", "dynamics.optimizer"]
+    return names
+
+
+def _check_features_kept(path: Any, data: dict[str, Any], params: dict[str, Any], overrides: dict[str, Any]) -> None:
+    """A zip's networks must match the features ``load(**overrides)`` would build: say which override breaks it."""
+    defaults = {name: p.default for name, p in inspect.signature(HierarchicalTD3.__init__).parameters.items()}
+    saved = {key: data.get(key, defaults[key]) for key in FEATURE_SWITCHES}
+    requested = {**saved, **{key: overrides[key] for key in FEATURE_SWITCHES if key in overrides}}
+    if auxiliary_networks(saved) != auxiliary_networks(requested):
+        changed = {key: (saved[key], requested[key]) for key in FEATURE_SWITCHES if saved[key] != requested[key]}
+        raise ValueError(
+            f"{path} was saved with {saved}, whose networks are {auxiliary_networks(saved) or 'none beyond the policy'}; "
+            f"the arguments given to load() change {', '.join(f'{k} {a!r} -> {b!r}' for k, (a, b) in changed.items())}, "
+            f"which needs {auxiliary_networks(requested) or 'none'}. Load without them (features cannot be switched "
+            "on or off at load time) and build a new model to train with other features."
+        )
+    missing = [name for name in auxiliary_networks(saved) if name not in params]
+    if missing:
+        raise ValueError(f"{path} lacks the saved state of {missing}: the file is incomplete or was edited.")
 
 
 def _contains_callback(callback: MaybeCallback, kind: type[BaseCallback]) -> bool:
