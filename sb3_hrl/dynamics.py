@@ -19,6 +19,9 @@ from torch.nn import functional as F
 MAX_LOGVAR = 0.5
 MIN_LOGVAR = -10.0
 """Soft bounds of the predicted log-variance (the reference's fixed values)."""
+MIN_RELATIVE_MSE = 0.01
+"""A training round ends early once the held-out MSE is below this share of the targets' variance (the reference
+stops below an absolute 0.01, which depends on the task's units: raw Fetch deltas start below it)."""
 
 
 class EnsembleLinear(nn.Module):
@@ -153,7 +156,8 @@ class DynamicsEnsemble(nn.Module):
         The scaler is refit on the round's inputs. Each member walks the training rows in its own random
         order (the reference feeds all members the same minibatches, so they differ only by initialisation).
         Every ``eval_every`` epochs the held-out MSE of the members' means is checked; the round stops after
-        ``patience`` checks without improvement, below an MSE of 0.01, or after ``max_epochs``.
+        ``patience`` checks without improvement, once the MSE is below ``MIN_RELATIVE_MSE`` of the targets'
+        variance (never before the first epoch), or after ``max_epochs``.
         """
         n = state.shape[0]
         if n < 2:
@@ -168,13 +172,15 @@ class DynamicsEnsemble(nn.Module):
         n_holdout = max(1, int(round(n * self.holdout_fraction)))
         holdout, train = order[:n_holdout], order[n_holdout:]
         n_train = train.shape[0]
+        target_variance = float(target.var(0).mean().clamp_min(1e-12))
         best, stale, epoch, last_nll = float("inf"), 0, 0, float("nan")
         for epoch in range(self.max_epochs + 1):
             if epoch % self.eval_every == 0:
                 mse = self._holdout_mse(state[holdout], action[holdout], target[holdout])
                 stale = 0 if mse < best else stale + 1
                 best = min(best, mse)
-                if stale >= self.patience or mse < 0.01 or epoch == self.max_epochs:
+                converged = epoch > 0 and mse < MIN_RELATIVE_MSE * target_variance
+                if stale >= self.patience or converged or epoch == self.max_epochs:
                     break
             member_orders = train[th.argsort(th.rand((self.n_members, n_train), generator=generator), dim=1).to(state.device)]
             total = 0.0

@@ -71,7 +71,9 @@ class SubgoalScheme:
             raise ValueError(f"subgoal_range must be positive and finite, got {subgoal_range}.")
         if relative:
             return cls(-half, half, relative=True)
-        centre = np.where(np.isfinite(g_low) & np.isfinite(g_high), (g_low + g_high) / 2, 0.0)
+        bounded = np.isfinite(g_low) & np.isfinite(g_high)
+        centre = np.zeros_like(g_low)
+        centre[bounded] = (g_low[bounded] + g_high[bounded]) / 2
         return cls(centre - half, centre + half, relative=False)
 
     def bounds(self, device: th.device) -> tuple[th.Tensor, th.Tensor]:

@@ -1,7 +1,9 @@
-"""Figures of a trained model, drawn in the paper's frame of its maze task.
+"""Figures of the tasks and of trained models, drawn in the paper's frame of their task.
 
 ``python -m sb3_hrl.plot landmarks --model MODEL.zip --env PointMazeU-v0 --out landmarks.png`` draws the maze,
 the landmark graph of a HIGL/ACLG model and the path its planner would follow from the start to the goal.
+``MUJOCO_GL=egl python -m sb3_hrl.plot task --env AntMazeW-v0 --out AntMazeW-v0.png`` renders a task's scene
+offscreen with MuJoCo (``MUJOCO_GL`` picks the OpenGL backend: ``egl`` or ``osmesa`` without a display).
 """
 
 from __future__ import annotations
@@ -11,17 +13,20 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import torch as th
 from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
+from matplotlib.image import imsave
 from matplotlib.patches import Circle, Rectangle
 from sb3_contrib.common.wrappers import TimeFeatureWrapper
 from stable_baselines3.common.logger import Logger
 
-from sb3_hrl.envs.tasks import TASKS, TaskSpec
+from sb3_hrl.envs.base import GoalTaskEnv
+from sb3_hrl.envs.tasks import TASKS, MazeSpec
 from sb3_hrl.hier_td3 import HierarchicalTD3
 from sb3_hrl.landmarks import LandmarkGraph, ValueFn, prune_edges
 
@@ -112,17 +117,14 @@ def _check_graph(model: HierarchicalTD3) -> LandmarkGraph:
     return model.landmark_graph
 
 
-def _draw_walls(ax: Axes, task: TaskSpec) -> None:
-    """Fill every wall cell of the task's map, placed as the TaskSpec's frame says."""
-    row0, col0 = task.origin_cell
-    half = task.scale / 2
-    for i, row in enumerate(task.maze_map):
-        for j, wall in enumerate(row):
-            if wall:
-                x, y = (j - col0) * task.scale, (i - row0) * task.scale
-                ax.add_patch(Rectangle((x - half, y - half), task.scale, task.scale, color="0.35", zorder=0))
-    ax.set_xlim(-(col0 + 0.5) * task.scale, (len(task.maze_map[0]) - col0 - 0.5) * task.scale)
-    ax.set_ylim(-(row0 + 0.5) * task.scale, (len(task.maze_map) - row0 - 0.5) * task.scale)
+def _draw_walls(ax: Axes, task: MazeSpec) -> None:
+    """Fill every wall of the maze (grid cells and finer walls) in the task's frame."""
+    for wall in task.walls():
+        width, height = wall.x_max - wall.x_min, wall.y_max - wall.y_min
+        ax.add_patch(Rectangle((wall.x_min, wall.y_min), width, height, color="0.35", zorder=0))
+    extent = task.extent()
+    ax.set_xlim(extent.x_min, extent.x_max)
+    ax.set_ylim(extent.y_min, extent.y_max)
 
 
 def plot_landmarks(
@@ -144,10 +146,12 @@ def plot_landmarks(
     :param seed: Seed of the reset, which draws the start noise.
     :return: ``out_path``.
     :raises NoLandmarksError: When the model has no landmarks yet.
-    :raises ValueError: When ``env_id`` is not the model's task (its observation space differs).
+    :raises ValueError: When ``env_id`` is not a maze task or not the model's task (its observation space differs).
     """
     graph = _check_graph(model)
-    task = TASKS[env_id]
+    task = TASKS[env_id].env
+    if not isinstance(task, MazeSpec):
+        raise ValueError(f"{env_id} is not a maze task: landmark plots draw the landmarks over a maze's walls.")
     goal = task.eval_goal if goal is None else goal
     env = gym.make(env_id, evaluate=True)  # importing sb3_hrl registered the ids
     if env.observation_space != model.observation_space:
@@ -198,8 +202,45 @@ def plot_landmarks(
     return out_path
 
 
+def render_task(env_id: str, out_path: str | Path, size: int = 400, seed: int = 0) -> Path:
+    """Render a task's scene after a reset offscreen with MuJoCo and save it as a PNG.
+
+    The camera is the task's ``overview_camera`` (the whole maze, the arm and its table, the Fetch table), and
+    the goal marker shows the reset's goal (a maze's evaluation goal).
+
+    :param env_id: A task of ``TASKS``.
+    :param out_path: Where the PNG goes.
+    :param size: Width and height in pixels.
+    :param seed: Seed of the reset.
+    :return: ``out_path``.
+    :raises RuntimeError: When MuJoCo cannot create an OpenGL context (set ``MUJOCO_GL``).
+    """
+    env: GoalTaskEnv = gym.make(env_id, evaluate=True).unwrapped
+    env.reset(seed=seed)
+    model = env.model
+    model.vis.global_.offwidth = max(model.vis.global_.offwidth, size)
+    model.vis.global_.offheight = max(model.vis.global_.offheight, size)
+    try:
+        renderer = mujoco.Renderer(model, size, size)
+    except Exception as error:
+        env.close()
+        raise RuntimeError(
+            f"MuJoCo could not create an offscreen OpenGL context ({error!r}): set MUJOCO_GL=egl (or osmesa) "
+            "before Python starts, e.g. MUJOCO_GL=egl python -m sb3_hrl.plot task ..."
+        ) from error
+    try:
+        renderer.update_scene(env.data, camera=env.overview_camera())
+        pixels = renderer.render()
+    finally:
+        renderer.close()
+        env.close()
+    out_path = Path(out_path)
+    imsave(out_path, pixels)
+    return out_path
+
+
 def main(argv: Sequence[str] | None = None) -> None:
-    """Command-line entry: ``python -m sb3_hrl.plot landmarks --model M.zip --env ID --out F.png``."""
+    """Command-line entry: ``python -m sb3_hrl.plot {landmarks,task} ...``."""
     parser = argparse.ArgumentParser(prog="python -m sb3_hrl.plot", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
     landmarks = commands.add_parser("landmarks", help="maze, landmark graph and planned path of a HIGL/ACLG model")
@@ -211,8 +252,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     landmarks.add_argument("--seed", type=int, default=0, help="seed of the env reset (start noise)")
     landmarks.add_argument("--replay-buffer", type=Path, help="saved replay buffer to rebuild the landmarks from")
     landmarks.add_argument("--device", default="auto", help="torch device to load the model on")
+    task = commands.add_parser("task", help="image of a task's scene, rendered offscreen with MuJoCo")
+    task.add_argument("--env", required=True, choices=sorted(TASKS), help="task to render")
+    task.add_argument("--out", required=True, type=Path, help="PNG to write")
+    task.add_argument("--size", type=int, default=400, help="width and height in pixels")
+    task.add_argument("--seed", type=int, default=0, help="seed of the env reset")
     args = parser.parse_args(argv)
 
+    if args.command == "task":
+        try:
+            out = render_task(args.env, args.out, args.size, args.seed)
+        except RuntimeError as error:
+            parser.exit(1, f"error: {error}\n")
+        print(out)
+        return
     model = HierarchicalTD3.load(args.model, device=args.device)
     try:
         if args.replay_buffer is not None:

@@ -1,4 +1,4 @@
-"""The zoo configuration files: every preset covers every task and builds a valid HierarchicalTD3."""
+"""The zoo configuration files: generated from the task table, each preset covers every task and builds a model."""
 
 import inspect
 from pathlib import Path
@@ -7,16 +7,22 @@ import pytest
 import yaml
 
 from sb3_hrl import HierarchicalTD3
-from sb3_hrl.envs import TASKS
+from sb3_hrl.envs import TASKS, MazeSpec
+from sb3_hrl.presets import METHODS, PRESETS, main, preset, render
 
 HYPERPARAMS = Path(__file__).resolve().parents[1] / "hyperparams"
-PRESETS = ["hier_td3", "hiro", "hrac", "higl", "aclg"]
 ZOO_KEYS = {"n_timesteps", "policy", "env_wrapper", "normalize", "n_envs", "frame_stack", "callback"}
+ARGUMENTS = set(inspect.signature(HierarchicalTD3.__init__).parameters)
+DEFAULTS = {k: p.default for k, p in inspect.signature(HierarchicalTD3.__init__).parameters.items()}
+GCMR_ON = dict(correction="model", soft_relabel_norm="batch", critic_updates_per_step=5, gradient_penalty_freq=5)
 EXPECTED = {
-    "hiro": dict(adjacency_coef=0.0, landmark_loss=None),
-    "hrac": dict(landmark_loss=None),
-    "higl": dict(adjacency_coef=0.0, landmark_loss="higl"),
-    "aclg": dict(landmark_loss="aclg"),
+    "hiro": dict(adjacency_coef=0.0, landmark_loss=None, correction="hiro", gradient_penalty_coef=0.0),
+    "hrac": dict(adjacency_coef=20.0, adjacency_factor=1.0, landmark_loss=None, correction="hiro"),
+    "higl": dict(adjacency_coef=0.0, landmark_loss="higl", landmark_coef=20.0, correction="hiro"),
+    "aclg": dict(landmark_loss="aclg", correction="hiro", rollout_planning_coef=0.0),
+    "gcmr": dict(adjacency_coef=0.0, landmark_loss=None, **GCMR_ON),
+    "aclg_gcmr": dict(landmark_loss="aclg", **GCMR_ON),
+    "hier_td3": dict(landmark_loss="aclg", **GCMR_ON),
 }
 
 
@@ -25,26 +31,90 @@ def load(name: str) -> dict:
 
 
 @pytest.mark.parametrize("name", PRESETS)
+def test_committed_file_is_the_generated_one(name: str) -> None:
+    """The files can never drift from the task table: `python -m sb3_hrl.presets` rewrites them."""
+    assert (HYPERPARAMS / f"{name}.yml").read_text() == render(name), "run: python -m sb3_hrl.presets"
+    assert load(name) == preset(name), "the YAML text must read back as the generated values"
+
+
+def test_check_command(capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--check"])
+    assert exit_info.value.code == 0, capsys.readouterr().out
+
+
+def test_every_preset_file_is_generated() -> None:
+    assert {path.stem for path in HYPERPARAMS.glob("*.yml")} == set(PRESETS)
+    assert set(PRESETS.values()) == set(METHODS)
+
+
+@pytest.mark.parametrize("name", PRESETS)
 def test_preset_has_every_task_and_only_known_keys(name: str) -> None:
     config = load(name)
-    assert set(TASKS) <= set(config), f"{name}.yml lacks {set(TASKS) - set(config)}"
-    arguments = set(inspect.signature(HierarchicalTD3.__init__).parameters)
+    assert set(config) == set(TASKS), f"{name}.yml: {set(TASKS) ^ set(config)}"
     for env_id in TASKS:
-        unknown = set(config[env_id]) - arguments - ZOO_KEYS
+        unknown = set(config[env_id]) - ARGUMENTS - ZOO_KEYS
         assert not unknown, f"{name}.yml/{env_id}: {unknown} are not HierarchicalTD3 arguments"
+        assert config[env_id]["n_timesteps"] > 0 and config[env_id]["policy"] == "MultiInputPolicy"
 
 
-@pytest.mark.parametrize("name", list(EXPECTED))
+def test_overrides_name_presets_and_arguments() -> None:
+    for env_id, task in TASKS.items():
+        for method, values in task.method_overrides.items():
+            assert method in METHODS, (env_id, method)
+            assert set(values) <= ARGUMENTS | {"n_timesteps"}, (env_id, method)
+
+
+def kwargs_of(block: dict) -> dict:
+    kwargs = {k: v for k, v in block.items() if k not in ZOO_KEYS}
+    if "policy_kwargs" in kwargs:
+        kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])  # the zoo's convention for this key
+    return kwargs
+
+
+@pytest.mark.parametrize("name", PRESETS)
 def test_preset_selects_its_method_and_builds(name: str) -> None:
-    defaults = {k: p.default for k, p in inspect.signature(HierarchicalTD3.__init__).parameters.items()}
     for env_id, block in load(name).items():
-        kwargs = {k: v for k, v in block.items() if k not in ZOO_KEYS}
+        kwargs = kwargs_of(block)
         for key, value in EXPECTED[name].items():
-            assert kwargs.get(key, defaults[key]) == value, (name, env_id, key)
-        if "policy_kwargs" in kwargs:
-            kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])  # the zoo's convention for this key
-        HierarchicalTD3(block["policy"], env_id, buffer_size=10, high_buffer_size=10, **{k: v for k, v in kwargs.items() if "buffer_size" not in k})
+            assert kwargs.get(key, DEFAULTS[key]) == value, (name, env_id, key)
+        small = {k: v for k, v in kwargs.items() if "buffer_size" not in k}
+        model = HierarchicalTD3(block["policy"], env_id, buffer_size=10, high_buffer_size=10, **small)
+        assert model.subgoal_freq == TASKS[env_id].hyperparams.subgoal_freq
+        model.env.close()
 
 
-def test_default_configuration_is_aclg() -> None:
-    assert load("hier_td3") == load("aclg")
+def test_gcmr_presets_carry_the_task_values() -> None:
+    """delta_sg, lambda_gp and lambda_osrp per task, as the GCMR scripts set them."""
+    expected = {
+        "PointMazeU-v0": (20.0, 1.0, 5e-5),
+        "AntMazeU-v0": (20.0, 1.0, 5e-4),
+        "AntMazeW-v0": (10.0, 1.0, 5e-4),
+        "AntMazeBottleneck-v0": (20.0, 10.0, 5e-3),
+        "AntMazeLargeU-v0": (30.0, 1.0, 5e-4),
+        "FetchPushGoal-v0": (10.0, 0.01, 5e-5),
+    }
+    config = load("aclg_gcmr")
+    for env_id, values in expected.items():
+        block = config[env_id]
+        assert (block["soft_relabel_shift"], block["gradient_penalty_coef"], block["rollout_planning_coef"]) == values
+
+
+def test_maze_values_of_the_earlier_presets_are_kept() -> None:
+    """The values the U-maze presets had before they were generated (the ant's noise, HIGL's and HRAC's settings)."""
+    for name in PRESETS:
+        for env_id, block in load(name).items():
+            task = TASKS[env_id]
+            if isinstance(task.env, MazeSpec):
+                assert block["low_noise_sigma"] == (1.0 if task.env.robot == "point" else 0.033)
+                assert block["subgoal_range"] == 10.0 and block["subgoal_freq"] == 10
+                assert ("env_wrapper" in block) == (env_id != "AntMazeBottleneck-v0")
+    assert load("hrac")["AntMazeU-v0"]["adjacency_factor"] == 1.0
+    higl = load("higl")
+    assert (higl["PointMazeU-v0"]["landmark_shift"], higl["PointMazeU-v0"]["n_coverage_landmarks"]) == (0.5, 20)
+    assert (higl["AntMazeU-v0"]["n_timesteps"], higl["AntMazeU-v0"]["adjacency_factor"]) == (1_000_000, 0.5)
+    assert load("aclg")["PointMazeU-v0"]["adjacency_factor"] == 0.7
+
+
+def test_default_configuration_is_aclg_gcmr() -> None:
+    assert load("hier_td3") == load("aclg_gcmr")

@@ -1,6 +1,36 @@
 """Goal-conditioned tasks of the HIRO family, registered with gymnasium by ``register_tasks()``."""
 
+from sb3_hrl.envs.arms import GoalPushEnv, GoalReachEnv
+from sb3_hrl.envs.base import GoalTaskEnv
+from sb3_hrl.envs.fetch import GoalFetchEnv
 from sb3_hrl.envs.mazes import GoalMazeEnv
-from sb3_hrl.envs.tasks import TASKS, TaskSpec, register_tasks
+from sb3_hrl.envs.tasks import (
+    TASKS,
+    FetchSpec,
+    GoalSpec,
+    Hyperparams,
+    MazeSpec,
+    PushSpec,
+    ReachSpec,
+    Rect,
+    Task,
+    register_tasks,
+)
 
-__all__ = ["TASKS", "GoalMazeEnv", "TaskSpec", "register_tasks"]
+__all__ = [
+    "TASKS",
+    "FetchSpec",
+    "GoalFetchEnv",
+    "GoalMazeEnv",
+    "GoalPushEnv",
+    "GoalReachEnv",
+    "GoalSpec",
+    "GoalTaskEnv",
+    "Hyperparams",
+    "MazeSpec",
+    "PushSpec",
+    "ReachSpec",
+    "Rect",
+    "Task",
+    "register_tasks",
+]

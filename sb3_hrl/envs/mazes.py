@@ -1,182 +1,222 @@
-"""HIRO-style goal-conditioned mazes rebuilt on gymnasium-robotics' point and ant mazes."""
+"""HIRO-style goal mazes: gymnasium-robotics' point or gymnasium's ant among walls generated from the task's spec."""
 
-import os
-from typing import Any, Optional, Union
+from __future__ import annotations
 
-import gymnasium as gym
+import sys
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import mujoco
 import numpy as np
-from gymnasium import spaces
-from gymnasium_robotics.envs.maze.ant_maze_v5 import AntMazeEnv
-from gymnasium_robotics.envs.maze.point_maze import PointMazeEnv
+from gymnasium.envs.mujoco.ant_v5 import AntEnv
+from gymnasium.envs.mujoco.mujoco_env import MujocoEnv
+from gymnasium_robotics.envs.maze.point import PointEnv
 
-from sb3_hrl.envs.tasks import TASKS, TaskSpec
-
-# gymnasium-robotics hard-codes the cell size of each robot's maze
-_NATIVE_SCALE = {"point": 1, "ant": 4}
+from sb3_hrl.envs.base import GoalTaskEnv, build_from_edited_model, free_camera
+from sb3_hrl.envs.tasks import WALL, MazeSpec
 
 
-def _robot_map(task: TaskSpec) -> list[list[int]]:
+@dataclass(frozen=True)
+class _Robot:
     """
-    Turn the task's map into the one gymnasium-robotics builds at its fixed cell size.
+    How a maze robot is built, as gymnasium-robotics builds its PointMaze / AntMaze.
 
-    Rows are reversed because gymnasium-robotics' y decreases with the row index, and each cell
-    becomes a ``factor x factor`` block so that ``scale`` can differ from the native cell size.
-    Both keep the map's centre, so paper and simulator frames differ by a pure offset.
+    :param model: The robot's model file, which the walls are added to.
+    :param build: Builds the simulator from the path of the model with walls.
+    :param wall_height: Height of the walls (gymnasium-robotics: 0.5 x its native cell size of 1 or 4).
+    :param marker_radius: Radius of the goal marker.
     """
-    factor = task.scale / _NATIVE_SCALE[task.robot]
-    if factor < 1 or factor != int(factor):
-        raise ValueError(
-            f"scale {task.scale} must be a multiple of the {task.robot} maze's cell size "
-            f"{_NATIVE_SCALE[task.robot]}"
+
+    model: Path
+    build: Callable[[str, str | None], MujocoEnv]
+    wall_height: float
+    marker_radius: float
+
+
+_ROBOTS = {
+    "point": _Robot(
+        model=Path(sys.modules[PointEnv.__module__].__file__).parent.parent / "assets" / "point" / "point.xml",
+        build=lambda path, render_mode: PointEnv(xml_file=path, render_mode=render_mode),
+        wall_height=0.5,
+        marker_radius=0.2,
+    ),
+    "ant": _Robot(
+        model=Path(sys.modules[AntEnv.__module__].__file__).parent / "assets" / "ant.xml",
+        build=lambda path, render_mode: AntEnv(
+            xml_file=path,
+            exclude_current_positions_from_observation=False,
+            reset_noise_scale=0.0,
+            include_cfrc_ext_in_observation=False,
+            render_mode=render_mode,
+        ),
+        wall_height=2.0,
+        marker_radius=0.8,
+    ),
+}
+
+
+def _add_walls(spec: MazeSpec, robot: _Robot) -> Callable[[ET.Element], None]:
+    """An edit that adds the maze's walls and the goal marker.
+
+    Wall geoms are named ``block_{row}_{column}`` (one per wall cell) and ``wall_{k}`` (the extra walls), in the
+    order of ``MazeSpec.walls()``; their size and placement follow gymnasium-robotics' maze builder.
+    """
+
+    def edit(root: ET.Element) -> None:
+        worldbody = root.find("worldbody")
+        cells = [(i, j) for i, row in enumerate(spec.maze_map) for j, cell in enumerate(row) if cell == WALL]
+        names = [f"block_{i}_{j}" for i, j in cells] + [f"wall_{k}" for k in range(len(spec.extra_walls))]
+        half_height = robot.wall_height / 2
+        for name, rect in zip(names, spec.walls()):
+            (x, y), (half_x, half_y) = rect.centre, rect.half_size
+            ET.SubElement(
+                worldbody,
+                "geom",
+                name=name,
+                type="box",
+                pos=f"{x} {y} {half_height}",
+                size=f"{half_x} {half_y} {half_height}",
+                material="",
+                contype="1",
+                conaffinity="1",
+                rgba="0.7 0.5 0.3 1.0",
+            )
+        ET.SubElement(
+            worldbody,
+            "site",
+            name="target",
+            pos=f"0 0 {half_height}",
+            size=f"{robot.marker_radius}",
+            rgba="1 0 0 0.7",
+            type="sphere",
         )
-    k = int(factor)
-    return [[cell for cell in row for _ in range(k)] for row in reversed(task.maze_map) for _ in range(k)]
+
+    return edit
 
 
-def _map_centre(task: TaskSpec) -> np.ndarray:
-    """Centre of the map in the paper's frame, which is where gymnasium-robotics puts its origin."""
-    rows, cols = len(task.maze_map), len(task.maze_map[0])
-    row0, col0 = task.origin_cell
-    return np.array([(cols - 1) / 2 - col0, (rows - 1) / 2 - row0]) * task.scale
-
-
-class GoalMazeEnv(gym.Env):
+class GoalMazeEnv(GoalTaskEnv[MazeSpec]):
     """
-    Goal-conditioned maze task of the HIRO family, seen entirely in the paper's frame.
+    Goal-conditioned maze task of the HIRO family (``MazeSpec``), in the paper's frame.
 
-    The simulator is gymnasium-robotics' ``PointMazeEnv`` / ``AntMazeEnv``; its own goal handling is
-    disabled (continuing task, goal never moved, start overwritten) and reward, success and goals are
-    computed here, so the episode only ends by the ``TimeLimit`` of the registration.
-    The ``observation`` holds the robot state without its x, y (a hierarchical agent's low level must
-    not see absolute position); x, y is the ``achieved_goal``.
+    The simulator is gymnasium-robotics' ``PointEnv`` or gymnasium's ``AntEnv`` (as in gymnasium-robotics'
+    PointMaze and AntMaze) on a model with the task's walls, so walls need not follow a grid and cells may have
+    any size. Reward, success and goals are computed here; the episode ends by the ``TimeLimit`` of the
+    registration, or on success where the task's ``termination_period`` says so (the ant may flip over and
+    stay flipped, as in the papers). The ``observation`` holds the robot state without its x, y (a
+    hierarchical agent's low level must not see absolute position); x, y is the ``achieved_goal``.
 
-    :param task: Id of the task in ``TASKS``, e.g. ``"AntMazeU-v0"``.
-    :param evaluate: Whether every reset uses the task's fixed evaluation goal instead of sampling one.
+    :param task: Id of a maze task in ``TASKS``, e.g. ``"AntMazeU-v0"``.
+    :param evaluate: Whether every reset uses the task's fixed evaluation goal instead of drawing one.
     :param reward_type: ``"sparse"`` or ``"dense"``; defaults to the task's.
+    :param xy_noise_sigma: Std of the Gaussian noise added to x, y after every step; defaults to the task's.
+    :param random_action_prob: Probability of executing a uniformly random action instead of the agent's
+        (HRAC's stochastic maze); defaults to the task's.
     :param render_mode: Passed to the simulator (``"rgb_array"``, ``"depth_array"`` or ``"human"``).
     """
-
-    metadata = {"render_modes": ["human", "rgb_array", "depth_array"]}
 
     def __init__(
         self,
         task: str,
         evaluate: bool = False,
-        reward_type: Optional[str] = None,
-        render_mode: Optional[str] = None,
+        reward_type: str | None = None,
+        xy_noise_sigma: float | None = None,
+        random_action_prob: float | None = None,
+        render_mode: str | None = None,
     ) -> None:
-        if task not in TASKS:
-            raise ValueError(f"Unknown maze task {task!r}, expected one of {sorted(TASKS)}")
-        self.task = TASKS[task]
-        self.evaluate = evaluate
-        self.reward_type = self.task.reward_type if reward_type is None else reward_type
-        if self.reward_type not in ("sparse", "dense"):
-            raise ValueError(f"reward_type must be 'sparse' or 'dense', not {self.reward_type!r}")
-        self.render_mode = render_mode
-
-        maze_class = {"point": PointMazeEnv, "ant": AntMazeEnv}[self.task.robot]
-        robot_kwargs = {"include_cfrc_ext_in_observation": False} if self.task.robot == "ant" else {}
-        self._maze: Union[PointMazeEnv, AntMazeEnv] = maze_class(
-            maze_map=_robot_map(self.task),
-            render_mode=render_mode,
-            continuing_task=True,
-            reset_target=False,
-            **robot_kwargs,
+        super().__init__(task, MazeSpec, evaluate=evaluate, reward_type=reward_type, render_mode=render_mode)
+        self.xy_noise_sigma = self.task.xy_noise_sigma if xy_noise_sigma is None else xy_noise_sigma
+        self.random_action_prob = self.task.random_action_prob if random_action_prob is None else random_action_prob
+        if self.xy_noise_sigma < 0:
+            raise ValueError(f"xy_noise_sigma must be non-negative, got {self.xy_noise_sigma}")
+        if not 0 <= self.random_action_prob <= 1:
+            raise ValueError(f"random_action_prob must lie in [0, 1], got {self.random_action_prob}")
+        robot = _ROBOTS[self.task.robot]
+        self._robot = build_from_edited_model(
+            robot.model, _add_walls(self.task, robot), lambda path: robot.build(path, render_mode)
         )
-        # gymnasium-robotics writes the generated model to a file it never deletes; it is loaded now
-        os.remove(self._maze.tmp_xml_file_path)
-        self._robot = self._maze.point_env if self.task.robot == "point" else self._maze.ant_env
-        self._offset = _map_centre(self.task)
-        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / self._robot.dt))}
-
-        goal_space = spaces.Box(
-            low=np.array(self.task.goal_low), high=np.array(self.task.goal_high), dtype=np.float64
+        self._target_site = self._robot.model.site("target").id
+        self._walls = self.task.walls()
+        self._start_cells = np.array(self.task.start_cells()).reshape(-1, 2)
+        if self.task.start is None and len(self._start_cells) == 0:
+            raise ValueError(f"{task} has start=None but no START cell in its map to draw a start from")
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / (self._robot.dt * self.task.frame_repeat)))}
+        self._set_spaces(
+            obs_dim=self._robot.model.nq + self._robot.model.nv - 2,
+            goal_space=self._goal_spaces(self.task.goal_low, self.task.goal_high),
+            action_space=self._robot.action_space,
         )
-        obs_dim = self._robot.model.nq + self._robot.model.nv - 2
-        self.observation_space = spaces.Dict(
-            {
-                "observation": spaces.Box(-np.inf, np.inf, shape=(obs_dim,), dtype=np.float64),
-                "achieved_goal": goal_space,
-                "desired_goal": goal_space,
-            }
-        )
-        self.action_space = self._maze.action_space
         self._goal = np.array(self.task.eval_goal, dtype=np.float64)
 
-    def reset(
-        self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        """
-        Put the robot at the start and pick the goal.
+    @property
+    def goal(self) -> np.ndarray:
+        """The goal's x, y."""
+        return self._goal.copy()
 
-        :param seed: Seeds this env's generator (goal and start noise) and the simulator's.
-        :param options: ``{"goal": (x, y)}`` sets the goal explicitly, in the paper's frame.
-        :return: First observation and ``{"is_success": ...}``.
-        """
-        super().reset(seed=seed)
-        if options is not None and "goal" in options:
-            self._goal = np.array(options["goal"], dtype=np.float64).reshape(2)
-        elif self.evaluate:
-            self._goal = np.array(self.task.eval_goal, dtype=np.float64)
+    @property
+    def model(self) -> mujoco.MjModel:
+        return self._robot.model
+
+    @property
+    def data(self) -> mujoco.MjData:
+        return self._robot.data
+
+    def _draw_goal(self) -> np.ndarray:
+        if self.evaluate or self.task.train_goals == "eval":
+            return np.array(self.task.eval_goal, dtype=np.float64)
+        low, high = self.task.goal_low, self.task.goal_high
+        if self.task.train_goals == "uniform":
+            return self.np_random.uniform(low, high)
+        for _ in range(10_000):
+            goal = self.np_random.uniform(low, high)
+            if not any(wall.contains(goal) for wall in self._walls):
+                return goal
+        raise ValueError(f"{self.task_id}: no free goal found in the box {low}..{high}; it lies inside the walls")
+
+    def _reset_task(self, goal: np.ndarray | None) -> None:
+        # The start is drawn first, so that a seed gives the same start whether or not the goal is given.
+        if self.task.start is None:
+            start = self._start_cells[self.np_random.integers(len(self._start_cells))]
         else:
-            self._goal = self.np_random.uniform(self.task.goal_low, self.task.goal_high)
-        start = np.array(self.task.start) + self.np_random.uniform(
-            -self.task.start_noise, self.task.start_noise, size=2
-        )
-
-        start_cell = self._maze.maze.cell_xy_to_rowcol(start - self._offset)
-        # naming both cells keeps gymnasium-robotics from sampling them with its own generator
-        self._maze.reset(seed=seed, options={"reset_cell": start_cell, "goal_cell": start_cell})
-        self._maze.goal = self._goal - self._offset
-        self._maze.update_target_site_pos()
+            start = np.array(self.task.start)
+        start = start + self.np_random.uniform(-self.task.start_noise, self.task.start_noise, size=2)
+        self._goal = self._draw_goal() if goal is None else goal
+        self._robot.model.site_pos[self._target_site][:2] = self._goal
+        mujoco.mj_resetData(self._robot.model, self._robot.data)
+        qpos = self._robot.init_qpos.copy()
+        qpos[:2] = start
         # set_state runs MuJoCo's forward pass, which also places the moved goal marker
-        qpos = self._robot.data.qpos.copy()
-        qpos[:2] = start - self._offset
-        self._robot.set_state(qpos, self._robot.data.qvel.copy())
+        self._robot.set_state(qpos, self._robot.init_qvel.copy())
 
-        obs = self._get_obs()
-        return obs, {"is_success": self._is_success(obs["achieved_goal"])}
-
-    def step(self, action: np.ndarray) -> tuple[dict[str, np.ndarray], float, bool, bool, dict[str, Any]]:
-        """Advance the simulator; never terminates (the ant may flip over and stay flipped, as in the papers)."""
+    def _simulate(self, action: np.ndarray) -> None:
+        if self.random_action_prob > 0 and self.np_random.random() < self.random_action_prob:
+            action = self.np_random.uniform(self.action_space.low, self.action_space.high)
         for _ in range(self.task.frame_repeat):
-            self._maze.step(action)
-        obs = self._get_obs()
-        reward = float(self.compute_reward(obs["achieved_goal"], self._goal, {}))
-        return obs, reward, False, False, {"is_success": self._is_success(obs["achieved_goal"])}
-
-    def compute_reward(
-        self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any
-    ) -> np.ndarray:
-        """
-        Reward of reaching ``achieved_goal`` when aiming at ``desired_goal``, batched over leading axes
-        so that ``HerReplayBuffer`` can relabel goals.
-
-        :param achieved_goal: Robot xy, shape ``(..., 2)``.
-        :param desired_goal: Goal xy, shape ``(..., 2)``.
-        :param info: Unused; part of the goal-env interface.
-        :return: Rewards, shape ``(...)``.
-        """
-        distance = np.linalg.norm(np.asarray(achieved_goal) - np.asarray(desired_goal), axis=-1)
-        if self.reward_type == "dense":
-            return -distance
-        return np.where(distance > self.task.success_radius, -1.0, 0.0)
-
-    def render(self) -> Optional[np.ndarray]:
-        """Render the simulator; the goal marker follows the current goal."""
-        return self._maze.render()
-
-    def close(self) -> None:
-        """Close the simulator and its renderer."""
-        self._maze.close()
+            self._robot.step(action)
+        if self.xy_noise_sigma > 0:
+            qpos = self._robot.data.qpos.copy()
+            qpos[:2] += self.np_random.normal(0.0, self.xy_noise_sigma, size=2)
+            self._robot.set_state(qpos, self._robot.data.qvel.copy())
 
     def _get_obs(self) -> dict[str, np.ndarray]:
         qpos, qvel = self._robot.data.qpos, self._robot.data.qvel
         return {
             "observation": np.concatenate([qpos[2:], qvel]),
-            "achieved_goal": qpos[:2] + self._offset,
+            "achieved_goal": qpos[:2].copy(),
             "desired_goal": self._goal.copy(),
         }
 
-    def _is_success(self, achieved_goal: np.ndarray) -> bool:
-        return bool(np.linalg.norm(achieved_goal - self._goal) <= self.task.success_radius)
+    def overview_camera(self) -> mujoco.MjvCamera:
+        """Looks down on the whole maze from the side of its lower edge."""
+        extent = self.task.extent()
+        size = max(extent.x_max - extent.x_min, extent.y_max - extent.y_min)
+        return free_camera((*extent.centre, 0.0), distance=1.45 * size, azimuth=90.0, elevation=-65.0)
+
+    def render(self) -> np.ndarray | None:
+        """Render the simulator; the goal marker follows the current goal."""
+        return self._robot.render()
+
+    def close(self) -> None:
+        """Close the simulator and its renderer."""
+        self._robot.close()
