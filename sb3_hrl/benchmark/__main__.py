@@ -1,0 +1,28 @@
+"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn} ...`` (``--help`` on each)."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+
+from sb3_hrl.benchmark import learn, speed
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m sb3_hrl.benchmark", description="Benchmarks of sb3-hrl.")
+    commands = parser.add_subparsers(dest="command", required=True)
+    for name, module, summary in (
+        ("speed", speed, "env steps/s, time split and arithmetic floor of each configuration, against SB3's TD3"),
+        ("learn", learn, "success-rate curves of RL-Zoo3 runs: one CSV per (configuration, seed), a mean +- std PNG"),
+    ):
+        sub = commands.add_parser(
+            name, help=summary, description=module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        )
+        module.add_arguments(sub)
+        sub.set_defaults(func=module.main)
+    args = parser.parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,29 @@
+# TD3 + HER: the flat goal-conditioned baseline of the learning benchmark (python -m sb3_hrl.benchmark learn).
+# Run by the zoo: python -m rl_zoo3.train --algo td3 --env PointMazeU-v0 -conf sb3_hrl/benchmark/td3_her.yml
+# RL-Zoo3 ships no TD3 + HER entry, so these are its usual HER settings (the HerReplayBuffer blocks of its
+# tqc.yml / sac.yml: 'future' goals, 4 relabeled goals per transition, gamma 0.95, learning rate 1e-3,
+# TimeFeatureWrapper) with its TD3 defaults for MuJoCo (Gaussian action noise 0.1, 400-300 networks, batch 256,
+# tau 0.005; its Fetch HER blocks use tau 0.05 with batch 2048 and 512x3 networks, too slow for 2 cores).
+# learning_starts covers two 500-step episodes: HER cannot sample before the first episode has ended.
+# Nothing here was tuned on the maze or its evaluation goal.
+
+PointMazeU-v0: &td3-her
+  n_timesteps: !!float 5e5
+  policy: 'MultiInputPolicy'
+  env_wrapper:
+    - sb3_contrib.common.wrappers.TimeFeatureWrapper
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  buffer_size: 1000000
+  learning_starts: 1000
+  batch_size: 256
+  learning_rate: !!float 1e-3
+  gamma: 0.95
+  tau: 0.005
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[400, 300])"
+
+AntMazeU-v0:
+  <<: *td3-her
+  n_timesteps: !!float 7e5
