@@ -7,6 +7,7 @@ import io
 import os
 import pathlib
 import warnings
+from collections import deque
 from collections.abc import Callable, Iterable
 from typing import Any, ClassVar, TypeVar
 
@@ -533,6 +534,7 @@ class HierarchicalTD3(TD3):
             self._segment_steps = np.full(n_envs, self.subgoal_freq, dtype=np.int64)
             if self.adjacency_memory is not None:
                 self.adjacency_memory.restart_trajectories(n_envs)
+            self._subgoal_distances: deque[float] = deque(maxlen=self._stats_window_size * 100)
         self._warn_late_starts()
         return result
 
@@ -646,6 +648,8 @@ class HierarchicalTD3(TD3):
         if closed.size:
             replay_buffer.high.add(**self._recorder.emit(closed, terminal[closed], self.high_reward_scale))
         self._subgoal = self.subgoal_scheme.transition(self._subgoal, last["achieved_goal"], next_obs["achieved_goal"]).astype(np.float32)
+        remaining = self.subgoal_scheme.low_level_goal(self._subgoal, next_obs["achieved_goal"])
+        self._subgoal_distances.extend(np.linalg.norm(remaining, axis=-1).tolist())
         self._segment_steps[dones] = self.subgoal_freq
         self._last_obs = new_obs
         self._last_original_obs = new_obs
@@ -999,6 +1003,8 @@ class HierarchicalTD3(TD3):
         self.logger.record("train/n_high_updates", self._n_high_updates, exclude="tensorboard")
         if self.on_non_finite == "skip":
             self.logger.record("train/skipped_updates", self._n_skipped_updates)
+        if self._subgoal_distances:
+            self.logger.record("rollout/subgoal_distance", float(np.mean(self._subgoal_distances)))
         for key, values in logs.items():
             finite = [value for value in values if np.isfinite(value)]
             self.logger.record(key if "/" in key else f"train/{key}", float(np.mean(finite)) if finite else float("nan"))
@@ -1014,6 +1020,7 @@ class HierarchicalTD3(TD3):
             "_segment_steps",
             "_dims",
             "_low_noise_unit",
+            "_subgoal_distances",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
