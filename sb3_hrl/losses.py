@@ -26,6 +26,15 @@ if TYPE_CHECKING:
     from sb3_hrl.hier_td3.policies import HierarchicalPolicy
 
 
+GOALS_PER_STATE = 10
+SUBGOALS_PER_GOAL = 10
+PLANNING_ROWS_PER_STATE = GOALS_PER_STATE * SUBGOALS_PER_GOAL
+"""OSRP pairs each state with 10 goals of its batch and each pair with 10 subgoals (the reference's 12,800 rows
+for 128 states)."""
+PLANNING_CHUNK_ROWS = 2048
+"""Rows of one OSRP forward/backward chunk: large enough to fill the matmuls, small enough to stay in cache."""
+
+
 def probe_actions(n: int, action_dim: int, generator: th.Generator, device: th.device) -> th.Tensor:
     """Actions at which the penalty checks the critic: uniform over the whole normalised box [-1, 1].
 
@@ -83,27 +92,27 @@ def rollout_planning_loss(
     dynamics: DynamicsEnsemble,
     observation: th.Tensor,
     achieved_goal: th.Tensor,
-    desired_goal: th.Tensor,
+    goals: th.Tensor,
     generator: th.Generator,
     subgoal_std: th.Tensor,
     target_noise: float,
     target_noise_clip: float,
-    goals_per_state: int = 10,
-    subgoals_per_goal: int = 10,
+    goals_per_state: int = GOALS_PER_STATE,
+    subgoals_per_goal: int = SUBGOALS_PER_GOAL,
 ) -> th.Tensor:
     """OSRP: -1/2 E[Q_hi(s', g, h(sg, s, s')) + Q_hi(s', g, pi_hi(s', g) + eps)], s' = model(s, pi_lo(s, sg)).
 
     States and final goals come from the high-level buffer; each state is paired with ``goals_per_state``
-    goals drawn from the batch and each pair with ``subgoals_per_goal`` subgoals sg ~ N(pi_hi(s, g),
+    goals drawn from ``goals`` (the batch's final goals; a chunk of the states still draws from all) and each pair with ``subgoals_per_goal`` subgoals sg ~ N(pi_hi(s, g),
     subgoal_std^2), clipped (128 states give the reference's 12,800 rows). The gradient flows from the
     high-level critic through the model into the low-level action, and through pi_hi(s') as well; the caller
     steps only the low-level actor (the high level's min of twin online critics is the judge, not a learner).
     """
     scheme, high, low = policy.subgoal_scheme, policy.high, policy.low
     n = observation.shape[0]
-    goal_idx = th.randint(n, (n * goals_per_state,), generator=generator).to(observation.device)
+    goal_idx = th.randint(goals.shape[0], (n * goals_per_state,), generator=generator).to(observation.device)
     state_idx = th.arange(n, device=observation.device).repeat_interleave(goals_per_state)
-    obs, ag, goal = observation[state_idx], achieved_goal[state_idx], desired_goal[goal_idx]
+    obs, ag, goal = observation[state_idx], achieved_goal[state_idx], goals[goal_idx]
     with th.no_grad():
         mean = scheme.from_unit(high.actor(policy.high_input(obs, ag, goal)))
     rows = th.arange(obs.shape[0], device=obs.device).repeat_interleave(subgoals_per_goal)
