@@ -1,11 +1,15 @@
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 import torch as th
+from matplotlib.figure import Figure
+from sb3_contrib.common.wrappers import TimeFeatureWrapper
 
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.landmarks import LandmarkGraph, max_plus_closure
-from sb3_hrl.plot import NoLandmarksError, main, planned_path, plot_landmarks
+from sb3_hrl.plot import NoLandmarksError, main, planned_path, plot_landmarks, plot_rollout, rollout_data, rollout_figure
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TINY = dict(
@@ -101,9 +105,61 @@ def test_empty_graph_is_a_clear_error(
 
 
 def test_a_model_trained_with_the_zoo_clock_feature_is_drawn(tmp_path: Path) -> None:
-    import gymnasium as gym
-    from sb3_contrib.common.wrappers import TimeFeatureWrapper
-
     model = HierarchicalTD3("MultiInputPolicy", TimeFeatureWrapper(gym.make("PointMazeU-v0")), **TINY).learn(400)
     assert_png(plot_landmarks(model, "PointMazeU-v0", tmp_path / "clock.png"))
+    assert_png(plot_rollout(model, "PointMazeU-v0", tmp_path / "clock_rollout.png"))
+
+
+def labelled(fig: Figure, prefix: str) -> list:
+    """The figure's scatters whose legend label starts with ``prefix``."""
+    return [c for c in fig.axes[0].collections if c.get_label().startswith(prefix)]
+
+
+def test_rollout_marks_one_subgoal_target_per_decision(trained: tuple[Path, Path]) -> None:
+    model = HierarchicalTD3.load(trained[0])
+    rollouts = rollout_data(model, "PointMazeU-v0", episodes=2, seed=1, goal=(8.0, 0.0))
+    c = model.subgoal_freq
+    for rollout in rollouts:
+        n_steps = len(rollout.positions) - 1
+        # A subgoal at the reset and every c steps after it: the policy's clock, counted independently.
+        assert np.array_equal(rollout.decision_steps, np.arange(0, n_steps, c))
+        assert rollout.targets.shape == (len(rollout.decision_steps), 2)
+        assert np.array_equal(rollout.goal, [8.0, 0.0])
+    assert not np.array_equal(rollouts[0].positions, rollouts[1].positions)  # the second reset draws new noise
+    fig = rollout_figure(model, "PointMazeU-v0", rollouts)
+    (markers,) = labelled(fig, "subgoal targets")
+    assert np.allclose(markers.get_offsets(), np.concatenate([r.targets for r in rollouts]))
+    assert len(labelled(fig, "coverage")) == 1  # the model's landmarks are drawn
+
+
+@pytest.mark.parametrize("relative", [True, False])
+def test_rollout_targets_follow_the_subgoal_scheme(relative: bool) -> None:
+    """A relative subgoal points at the position it was proposed at plus the subgoal; an absolute one at itself."""
+    hiro = {**TINY, "landmark_loss": None, "relative_subgoals": relative}
+    model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", **hiro)
+    (rollout,) = rollout_data(model, "PointMazeU-v0", seed=2)
+    env = gym.make("PointMazeU-v0", evaluate=True)
+    obs, _ = env.reset(seed=2)
+    env.close()
+    _, state = model.predict(obs)
+    assert np.array_equal(rollout.positions[0], obs["achieved_goal"])
+    assert np.allclose(rollout.targets[0], obs["achieved_goal"] + state.subgoal[0] if relative else state.subgoal[0])
+    assert not labelled(rollout_figure(model, "PointMazeU-v0", [rollout]), "coverage")  # no graph, no landmarks
+
+
+def test_cli_draws_a_rollout(trained: tuple[Path, Path], tmp_path: Path) -> None:
+    out = tmp_path / "rollout.png"
+    args = ["--model", str(trained[0]), "--env", "PointMazeU-v0", "--out", str(out), "--goal", "8", "0"]
+    main(["rollout", *args, "--seed", "3", "--episodes", "2", "--device", "cpu"])
+    assert_png(out)
+
+
+def test_rollout_of_a_non_maze_task_is_a_clear_error(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
+    with pytest.raises(ValueError, match="Reacher3D-v0 is not a maze task.*PointMazeU-v0"):
+        plot_rollout(HierarchicalTD3.load(trained[0]), "Reacher3D-v0", tmp_path / "arm.png")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["rollout", "--model", str(trained[0]), "--env", "FetchPushGoal-v0", "--out", str(tmp_path / "arm.png")])
+    assert exit_info.value.code == 1 and "AntMazeU-v0" in capsys.readouterr().err
 

@@ -350,3 +350,29 @@ def test_a_bad_value_in_a_zoo_config_names_the_key(tmp_path: Path) -> None:
     )  # fmt: skip
     assert result.returncode != 0
     assert result.stderr.strip().splitlines()[-1].startswith("ValueError: Unknown correction='mopc': use one of")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("preset", ["hiro", "hrac", "higl", "aclg", "gcmr", "aclg_gcmr"])
+def test_each_preset_trains_through_the_zoo_with_its_features_on(preset: str, tmp_path: Path) -> None:
+    """Every preset of hyperparams/ through ``-conf``, with start steps moved early so that its adjacency network,
+    landmark graph, dynamics model and GCMR terms all train within a short run (small networks for speed)."""
+    config = Path(__file__).resolve().parents[1] / "hyperparams" / f"{preset}.yml"
+    early = [
+        "learning_starts:100", "landmark_start_step:300", "adjacency_train_freq:300", "dynamics_start_step:300",
+        "gcmr_start_step:300", "dynamics_train_freq:200", "landmark_initial_samples:200", "batch_size:32",
+        "high_batch_size:16", "policy_kwargs:'dict(net_arch=[32])'",
+    ]  # fmt: skip
+    stdout = run_python(
+        tmp_path,
+        "-m", "rl_zoo3.train", *ZOO_ARGS, "-conf", str(config), "-n", "600", "--eval-freq", "600",
+        "--eval-episodes", "1", "--log-interval", "1", "-f", str(tmp_path / "logs"), "--seed", "0", "-params", *early,
+        timeout=900,
+    )  # fmt: skip
+    assert "evaluation env uses the fixed evaluation goal" in stdout
+    assert (tmp_path / "logs" / "hier_td3" / f"{ENV_ID}_1" / f"{ENV_ID}.zip").is_file()
+    logged = {line.strip("| ").split()[0] for line in stdout.splitlines() if line.startswith("|    ")}
+    if preset in ("gcmr", "aclg_gcmr"):
+        assert {"osrp_loss", "gradient_penalty", "dynamics_holdout_mse", "relabel_shift"} <= logged
+    if preset in ("higl", "aclg", "aclg_gcmr"):
+        assert {"landmark_loss", "adjacency_network_loss"} <= logged
