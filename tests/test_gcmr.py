@@ -126,6 +126,7 @@ def test_one_step_target_uses_the_latest_and_random_rows_past_max_samples() -> N
         (dict(critic_updates_per_step=0), "critic_updates_per_step"),
         (dict(dynamics_kwargs="dict(hidden_size=8)"), "dynamics_kwargs must be a dict.*mapping"),
         (dict(on_non_finite="ignore"), "on_non_finite"),
+        (dict(gcmr_precision="float16"), "gcmr_precision"),
     ],
 )
 def test_bad_gcmr_configuration_is_a_clear_error(kwargs: dict, message: str) -> None:
@@ -150,3 +151,13 @@ def test_loading_with_other_features_is_a_clear_error(tmp_path) -> None:
     # an override that keeps the networks is fine
     loaded = HierarchicalTD3.load(tmp_path / "gcmr.zip", gradient_penalty_coef=3.0)
     assert loaded.gradient_penalty_coef == 3.0 and loaded.uses_dynamics
+
+
+def test_bfloat16_precision_trains_and_keeps_float32_weights() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "gcmr_precision": "bfloat16"})
+    recorder = Recorder()
+    model.set_logger(Logger(folder=None, output_formats=[recorder]))
+    model.learn(300)
+    logged = {**recorder.values, **model.logger.name_to_value}
+    assert all(th.isfinite(th.tensor(logged[key])) for key in ("train/gradient_penalty", "train/osrp_loss", "train/relabel_shift"))
+    assert all(p.dtype == th.float32 for p in model.policy.parameters())

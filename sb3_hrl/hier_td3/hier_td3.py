@@ -52,6 +52,7 @@ DYNAMICS_MODEL_KWARGS = ("n_members", "hidden_size", "learning_rate", "batch_siz
 DYNAMICS_DATA_DEFAULTS: dict[str, Any] = {"target": "one_step", "recent_samples": 10_000, "max_samples": 50_000}
 """How the dynamics model's training rows are chosen (see ``HierarchicalTD3.train_dynamics``)."""
 DYNAMICS_TARGETS = ("one_step", "segment")
+GCMR_PRECISIONS = {"float32": None, "bfloat16": th.bfloat16}
 
 
 def check_goal_env_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
@@ -180,6 +181,10 @@ class HierarchicalTD3(TD3):
     :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
     :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
         has been trained (``correction="model"`` uses the model as soon as it is trained).
+    :param gcmr_precision: ``"float32"``, or ``"bfloat16"`` to run GCMR's large extra computations (the model
+        rollouts of relabeling, the gradient penalty and the planning term) under torch autocast: 2-3x faster
+        on CPUs with bf16 matmuls and on recent GPUs, at bf16's ~3 significant digits in those terms. The TD
+        losses and the optimiser steps stay in float32.
     :param on_non_finite: What a NaN or inf loss does: ``"raise"`` stops training with a FloatingPointError
         naming the loss (the weights stay those of the previous step); ``"skip"`` skips that update (a relabeling
         whose model rollout diverged keeps the stored subgoals) and counts it in ``train/skipped_updates``.
@@ -257,6 +262,7 @@ class HierarchicalTD3(TD3):
         dynamics_train_freq: int = 2000,
         gcmr_start_step: int = 20_000,
         on_non_finite: str = "raise",
+        gcmr_precision: str = "float32",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -345,6 +351,7 @@ class HierarchicalTD3(TD3):
         self.dynamics_train_freq = dynamics_train_freq
         self.gcmr_start_step = gcmr_start_step
         self.on_non_finite = on_non_finite
+        self.gcmr_precision = gcmr_precision
         self._n_skipped_updates = 0
         self._n_high_updates = 0
         self._n_low_critic_updates = 0
@@ -361,6 +368,8 @@ class HierarchicalTD3(TD3):
     def _check_config(self) -> None:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"Unknown correction={self.correction!r}: use one of {tuple(CORRECTIONS)}.")
+        if self.gcmr_precision not in GCMR_PRECISIONS:
+            raise ValueError(f"Unknown gcmr_precision={self.gcmr_precision!r}: use one of {tuple(GCMR_PRECISIONS)}.")
         if self.on_non_finite not in ("raise", "skip"):
             raise ValueError(f"Unknown on_non_finite={self.on_non_finite!r}: use 'raise' or 'skip'.")
         if self.soft_relabel_norm not in SOFT_RELABEL_NORMS:
@@ -482,6 +491,11 @@ class HierarchicalTD3(TD3):
     def uses_dynamics(self) -> bool:
         """Whether a GCMR component (or the foresight correction) needs the dynamics model."""
         return "dynamics" in auxiliary_networks(vars(self))
+
+    def _gcmr_autocast(self) -> th.autocast:
+        """The precision of GCMR's large extra computations (``gcmr_precision``)."""
+        dtype = GCMR_PRECISIONS[self.gcmr_precision]
+        return th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
 
     @property
     def gcmr_active(self) -> bool:
@@ -764,18 +778,19 @@ class HierarchicalTD3(TD3):
         """MGP on ``gradient_penalty_probes`` probe actions per batch state (see ``sb3_hrl.losses``)."""
         k = self.gradient_penalty_probes
         actions = probe_actions(inputs.shape[0] * k, self._dims[2], self._generator, self.device)
-        lipschitz = reward_lipschitz_bound(
-            self.dynamics,
-            self.subgoal_scheme,
-            batch.observation.repeat(k, 1),
-            batch.achieved_goal.repeat(k, 1),
-            batch.subgoal.repeat(k, 1),
-            actions,
-            self._generator,
-            self.low_reward_scale,
-        )
-        bound = gradient_bound(lipschitz, self._dims[2], self.gamma, self.gradient_penalty_bound_scale)
-        penalty = gradient_penalty(self.policy.low.critic, inputs.repeat(k, 1), actions, bound)
+        with self._gcmr_autocast():
+            lipschitz = reward_lipschitz_bound(
+                self.dynamics,
+                self.subgoal_scheme,
+                batch.observation.repeat(k, 1),
+                batch.achieved_goal.repeat(k, 1),
+                batch.subgoal.repeat(k, 1),
+                actions,
+                self._generator,
+                self.low_reward_scale,
+            ).float()
+            bound = gradient_bound(lipschitz, self._dims[2], self.gamma, self.gradient_penalty_bound_scale)
+            penalty = gradient_penalty(self.policy.low.critic, inputs.repeat(k, 1), actions, bound).float()
         stats.setdefault("gradient_penalty", []).append(self._checked("gradient_penalty", penalty))
         stats.setdefault("reward_lipschitz_bound", []).append(float(lipschitz))
         return penalty
@@ -806,17 +821,18 @@ class HierarchicalTD3(TD3):
         n_chunks = min(n_states, math.ceil(n_states * PLANNING_ROWS_PER_STATE / PLANNING_CHUNK_ROWS))
         total = 0.0
         for observation, achieved_goal in zip(batch.observation.chunk(n_chunks), batch.achieved_goal.chunk(n_chunks)):
-            chunk = rollout_planning_loss(
-                self.policy,
-                self.dynamics,
-                observation,
-                achieved_goal,
-                batch.desired_goal,
-                self._generator,
-                subgoal_std=0.5 * (high - low) / 2,
-                target_noise=self.high_target_policy_noise,
-                target_noise_clip=self.high_target_noise_clip,
-            )
+            with self._gcmr_autocast():
+                chunk = rollout_planning_loss(
+                    self.policy,
+                    self.dynamics,
+                    observation,
+                    achieved_goal,
+                    batch.desired_goal,
+                    self._generator,
+                    subgoal_std=0.5 * (high - low) / 2,
+                    target_noise=self.high_target_policy_noise,
+                    target_noise_clip=self.high_target_noise_clip,
+                ).float()
             weight = len(observation) / n_states
             value = self._checked("osrp_loss", chunk)
             if not np.isfinite(value):
@@ -855,7 +871,8 @@ class HierarchicalTD3(TD3):
         )
         with th.no_grad():
             try:
-                relabeled = CORRECTIONS[self.correction](batch, context)
+                with self._gcmr_autocast():
+                    relabeled = CORRECTIONS[self.correction](batch, context).float()
             except FloatingPointError as error:
                 if self.on_non_finite == "raise":
                     raise FloatingPointError(f"correction={self.correction!r} at step {self.num_timesteps}: {error}") from error
