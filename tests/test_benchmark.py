@@ -4,6 +4,7 @@ command's CSVs, skipping and plot, and a tiny real zoo run (slow)."""
 from __future__ import annotations
 
 import json
+import shlex
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +14,8 @@ import torch as th
 from sb3_hrl.benchmark.__main__ import main
 from sb3_hrl.benchmark.configs import PresetNotFoundError, find_config
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, mlp_flops, td3_step_flops
-from sb3_hrl.benchmark.learn import CSV_COLUMNS, evaluation_rows
+from sb3_hrl.benchmark import learn
+from sb3_hrl.benchmark.learn import CSV_COLUMNS, Schedule, evaluation_rows
 from sb3_hrl.benchmark.speed import SECTIONS, SectionTimer, timed
 
 ENV_ID = "PointMazeU-v0"
@@ -174,3 +176,203 @@ def test_learn_trains_then_skips(tmp_path: Path) -> None:
     mtime = csv_path.stat().st_mtime_ns
     assert main(args) == 0
     assert csv_path.stat().st_mtime_ns == mtime
+
+
+# Resuming an interrupted hier_td3 run: fake zoo folders (what the zoo writes: evaluations.npz, 0.monitor.csv and
+# the --save-freq checkpoints) drive the learn command's decisions and its CSV; a real kill is the slow test below.
+
+
+def zoo_run(run, schedule: Schedule, segments: list[dict]) -> None:
+    """A run's ``segments.json`` as ``train`` writes it, for the given segments."""
+    run.log_dir.mkdir(parents=True, exist_ok=True)
+    record = {"protocol": learn.protocol(run, schedule), "segments": segments}
+    run.record_path.write_text(json.dumps(record))
+
+
+def segment(number: int, start: int = 0, resumed_from: str | None = None) -> dict:
+    return {"folder": f"{ENV_ID}_{number}", "resumed_from": resumed_from, "start_step": start,
+            "zoo_command": f"fake zoo command {number}", "started": "2024-01-01T00:00:00+00:00"}  # fmt: skip
+
+
+def zoo_folder(
+    folder: Path,
+    evaluations: dict[int, float],
+    episode_ends: list[int],
+    clock: list[float],
+    checkpoints: dict[int, bool],
+) -> None:
+    """A zoo folder: evaluations (step -> success), training episodes (end steps counted from the folder's start,
+    monitor clock) and checkpoints (step -> whether its buffers were written)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    steps = sorted(evaluations)
+    np.savez(
+        folder / "evaluations.npz",
+        timesteps=np.array(steps),
+        results=np.array([[-100.0] for _ in steps]),
+        ep_lengths=np.array([[500] for _ in steps]),
+        successes=np.array([[evaluations[step]] for step in steps]),
+    )
+    lengths = np.diff([0, *episode_ends])
+    rows = "".join(f"-500,{length},{t}\n" for length, t in zip(lengths, clock))
+    header = f'#{{"t_start": 0, "env_id": "{ENV_ID}"}}\nr,l,t\n'
+    (folder / "0.monitor.csv").write_text(f"{header}{rows}-5,1")  # the last row cut short by a kill
+    for step, with_buffer in checkpoints.items():
+        (folder / f"rl_model_{step}_steps.zip").write_bytes(b"model")
+        if with_buffer:
+            (folder / f"rl_model_replay_buffer_{step}_steps.pkl").write_bytes(b"buffers")
+
+
+@pytest.fixture
+def hiro_run(tmp_path: Path):
+    return learn.Run(find_config("hiro"), ENV_ID, 0, tmp_path)
+
+
+def test_plan_picks_the_newest_checkpoint_with_buffers_and_evaluation(hiro_run, tmp_path: Path) -> None:
+    schedule = Schedule(5000, 1000, 1)
+    assert learn.plan(hiro_run, schedule) == (None, None)  # no logs: a fresh start, nothing to say
+    first = hiro_run.zoo_folder(f"{ENV_ID}_1")
+    # killed while evaluating at 3000 (checkpointed, not yet evaluated); 4000's buffers are missing
+    zoo_folder(first, {1000: 0, 2000: 0}, [500, 1000, 1500, 2000], [1, 2, 3, 4], {1000: True, 2000: True, 3000: True})
+    zoo_run(hiro_run, schedule, [segment(1)])
+    checkpoint, reason = learn.plan(hiro_run, schedule)
+    assert checkpoint == learn.Checkpoint(first, 2000) and "resuming from step 2000" in reason
+    # the command resumes with -i and keeps checkpointing
+    command = learn.zoo_command(hiro_run, schedule, 1, "cpu", checkpoint.model)
+    assert command[-2:] == ["-i", str(checkpoint.model.resolve())]
+    assert command[command.index("--save-freq") + 1] == "1000" and "--save-replay-buffer" in command
+    # logs of another evaluation protocol are not resumed
+    assert learn.plan(hiro_run, Schedule(5000, 500, 1))[0] is None
+    assert "another evaluation protocol" in learn.plan(hiro_run, Schedule(5000, 1000, 2))[1]
+    # nor a run whose folders carry no record (older logs)
+    hiro_run.record_path.unlink()
+    assert learn.plan(hiro_run, schedule)[0] is None
+
+
+def test_td3_her_restarts(tmp_path: Path) -> None:
+    run = learn.Run(find_config("td3_her"), ENV_ID, 0, tmp_path)
+    schedule = Schedule(2000, 1000, 1)
+    assert "--save-freq" not in learn.zoo_command(run, schedule, 1, "cpu")
+    zoo_folder(run.zoo_folder(f"{ENV_ID}_1"), {1000: 0}, [500, 1000], [1, 2], {1000: True})
+    zoo_run(run, schedule, [segment(1)])
+    checkpoint, reason = learn.plan(run, schedule)
+    assert checkpoint is None and "restarting from scratch" in reason and "step counter" in reason
+
+
+def test_learn_resumes_an_interrupted_run(hiro_run, tmp_path: Path, monkeypatch, capsys) -> None:
+    """The first zoo folder was killed at step 3500: checkpoint 3000 lost its buffers (say, a full disk), so the run
+    resumes from 2000; its CSV takes 1000 and 2000 from the first folder, 3000 and 4000 from the resumed one."""
+    schedule = Schedule(4000, 1000, 1)
+    first = hiro_run.zoo_folder(f"{ENV_ID}_1")
+    zoo_folder(
+        first, {1000: 0.0, 2000: 0.0, 3000: 0.0}, [500, 1000, 1500, 2000, 2500, 3000], [1, 2, 3, 4, 5, 6],
+        {1000: True, 2000: True, 3000: False},
+    )  # fmt: skip
+    (first / ".rl_model_replay_buffer_3000_steps.pkl.partial").write_bytes(b"half")  # the write the kill cut short
+    zoo_run(hiro_run, schedule, [segment(1)])
+    commands = []
+
+    def fake_zoo(run, record, command, log, threads):
+        """The resumed zoo run: evaluations from 3000 on, its monitor clock restarting at 0, new checkpoints."""
+        commands.append(command)
+        assert not list(first.glob(".*.partial"))  # removed before the zoo starts
+        assert record["segments"][-1] == {**record["segments"][-1], "folder": f"{ENV_ID}_2", "start_step": 2000}
+        zoo_folder(
+            run.zoo_folder(f"{ENV_ID}_2"), {3000: 1.0, 4000: 1.0}, [500, 1000, 1500, 2000], [1.5, 2.5, 3.5, 4.5],
+            {3000: True, 4000: True},
+        )  # fmt: skip
+        return 0
+
+    monkeypatch.setattr(learn, "_run_zoo", fake_zoo)
+    args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "1", "--steps", "4000", "--eval-freq", "1000"]
+    args += ["--eval-episodes", "1", "--out", str(tmp_path)]
+    assert main(args) == 0
+    assert "incomplete: resuming from step 2000" in capsys.readouterr().out
+    (command,) = commands
+    assert command[command.index("-i") + 1] == str((first / "rl_model_2000_steps.zip").resolve())
+    data = learn.read_csv(hiro_run.csv_path)
+    assert data["steps"].tolist() == [1000, 2000, 3000, 4000]
+    assert data["success_rate"].tolist() == [0, 0, 1, 1]  # 3000 comes from the resumed folder
+    # wall time: the first folder's clock up to the checkpoint (4 s at 2000), then 4 s + the resumed clock
+    assert data["wall_time_s"].tolist() == [2, 4, 4 + 2.5, 4 + 4.5]
+    meta = json.loads(hiro_run.meta_path.read_text())
+    assert meta["zoo_command"] == "fake zoo command 1"
+    checkpoint = f"hier_td3/{ENV_ID}_1/rl_model_2000_steps.zip"
+    assert [(resumed["step"], resumed["checkpoint"]) for resumed in meta["resumed"]] == [(2000, checkpoint)]
+    assert "-i" in shlex.split(meta["resumed"][0]["zoo_command"])
+    # only the newest checkpoint is kept
+    left = sorted(p.relative_to(hiro_run.log_dir).as_posix() for p in hiro_run.log_dir.rglob("rl_model_*"))
+    newest = f"hier_td3/{ENV_ID}_2/rl_model_"
+    assert left == [f"{newest}4000_steps.zip", f"{newest}replay_buffer_4000_steps.pkl"]
+    assert main(args) == 0 and len(commands) == 1  # complete now: skipped
+
+
+def test_learn_writes_the_csv_of_a_run_whose_zoo_logs_are_complete(hiro_run, tmp_path: Path, monkeypatch) -> None:
+    """Killed after the zoo's last evaluation but before the CSV: the CSV comes from the logs, nothing is trained."""
+    schedule = Schedule(2000, 1000, 1)
+    zoo_folder(hiro_run.zoo_folder(f"{ENV_ID}_1"), {1000: 0.0, 2000: 1.0}, [500, 1000, 1500, 2000], [1, 2, 3, 4],
+               {1000: True, 2000: True})  # fmt: skip
+    zoo_run(hiro_run, schedule, [segment(1)])
+    monkeypatch.setattr(learn, "_run_zoo", lambda *args: pytest.fail("trained again"))
+    args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "1", "--steps", "2000", "--eval-freq", "1000"]
+    assert main([*args, "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
+    assert learn.read_csv(hiro_run.csv_path)["steps"].tolist() == [1000, 2000]
+    assert json.loads(hiro_run.meta_path.read_text())["resumed"] == []
+
+
+TINY_HIRO = f"""
+{ENV_ID}:
+  n_timesteps: 100000
+  policy: 'MultiInputPolicy'
+  policy_kwargs: "dict(net_arch=[16])"
+  buffer_size: 5000
+  high_buffer_size: 1000
+  learning_starts: 100
+  batch_size: 32
+  high_batch_size: 16
+  subgoal_range: 10.0
+"""
+
+
+@pytest.mark.slow
+def test_learn_resumes_a_killed_zoo_run(tmp_path: Path, capsys) -> None:
+    """A real learn call (the installed package) killed with its zoo run after the first checkpoint and its
+    evaluation; the next call resumes it with -i and writes one CSV over both zoo folders."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    presets = tmp_path / "presets"
+    presets.mkdir()
+    (presets / "hiro.yml").write_text(TINY_HIRO)
+    out = tmp_path / "out"
+    args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "1", "--steps", "2000", "--eval-freq", "1000"]
+    args += ["--eval-episodes", "1", "--out", str(out), "--jobs", "1", "--hyperparams", str(presets)]
+    first = out / "zoo_logs" / f"{ENV_ID}_hiro_seed0" / "hier_td3" / f"{ENV_ID}_1"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "sb3_hrl.benchmark", *args], cwd=tmp_path, stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE, start_new_session=True, env={**os.environ, "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 300
+        while not (learn.evaluated_steps(first) and (first / "rl_model_replay_buffer_1000_steps.pkl").is_file()):
+            assert process.poll() is None, process.stderr.read().decode()[-3000:]
+            assert time.monotonic() < deadline, "no evaluated checkpoint within 5 minutes"
+            time.sleep(0.2)
+    finally:
+        os.killpg(process.pid, signal.SIGKILL)  # the learn command and its zoo child, as a Ctrl-\ or an OOM kill would
+        process.wait()
+    csv_path = out / f"{ENV_ID}_hiro_seed0.csv"
+    assert not csv_path.exists() and learn.evaluated_steps(first) == {1000}
+
+    assert main(args) == 0
+    assert "incomplete: resuming from step 1000" in capsys.readouterr().out
+    meta = json.loads((out / f"{ENV_ID}_hiro_seed0.json").read_text())
+    (resumed,) = meta["resumed"]
+    assert resumed["step"] == 1000 and "-i" in shlex.split(resumed["zoo_command"])
+    assert "-i" not in shlex.split(meta["zoo_command"]) and "--save-replay-buffer" in meta["zoo_command"]
+    data = learn.read_csv(csv_path)
+    assert data["steps"].tolist() == [1000, 2000]  # monotone, no duplicate, up to the budget
+    assert np.all(np.diff(data["wall_time_s"]) > 0)
+    assert learn.evaluated_steps(first.with_name(f"{ENV_ID}_2")) == {2000}

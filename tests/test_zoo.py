@@ -330,9 +330,10 @@ def test_sigkill_then_resume_continues_from_the_checkpoint(tmp_path: Path) -> No
     _assert_same(resumed_buffer.high.ring.data, saved_buffer.high.ring.data)
 
     # resume with 200 more steps: the counter and the buffers continue
-    run_python(tmp_path, *args, "-i", str(checkpoint), "-n", str(steps + 200), timeout=600)
+    run_python(tmp_path, *args, "-i", str(checkpoint), "-n", str(steps + 200), "--save-freq", "100", timeout=600)
     third = logs / "hier_td3" / f"{ENV_ID}_3"
     assert _state(third / f"{ENV_ID}.zip")[0] == steps + 200
+    assert (third / f"rl_model_{steps + 100}_steps.zip").is_file()  # the resumed run checkpoints too
     with open(third / "replay_buffer.pkl", "rb") as file:
         continued = pickle.load(file)
     # SB3 runs callbacks before it stores the step's transition: a checkpoint at step N holds N - 1 of them

@@ -206,16 +206,20 @@ def _with_resumed_step_counter(learn: Callable[..., None]) -> Callable[..., None
         remaining = max(self.n_timesteps - model.num_timesteps, 0)
         print(f"sb3-hrl: resuming at step {model.num_timesteps}, training {remaining} more up to -n {self.n_timesteps}")
         model_learn = model.learn
-        model.learn = functools.partial(_learn_remaining, model_learn, remaining)  # type: ignore[method-assign]
+        model.learn = functools.partial(_learn_remaining, model, model_learn, remaining)  # type: ignore[method-assign]
         try:
             learn(self, model)
         finally:
-            del model.learn
+            model.__dict__.pop("learn", None)
 
     return _marked(wrapper)
 
 
-def _learn_remaining(model_learn: Callable[..., Any], remaining: int, total_timesteps: int, **kwargs: Any) -> Any:
+def _learn_remaining(
+    model: BaseAlgorithm, model_learn: Callable[..., Any], remaining: int, total_timesteps: int, **kwargs: Any
+) -> Any:
+    # Remove the instance attribute before training: checkpoints pickle the model's __dict__.
+    model.__dict__.pop("learn", None)
     return model_learn(remaining, reset_num_timesteps=False, **kwargs)
 
 

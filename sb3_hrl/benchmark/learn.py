@@ -7,12 +7,25 @@ Each (configuration, seed) is one ``python -m rl_zoo3.train`` process (``--algo 
 (steps, rewards, successes) and its training ``monitor.csv`` (wall time) become ``<out>/<env>_<config>_seed<s>.csv``
 with a ``.json`` beside it that records the exact commands.
 
-A run whose CSV is complete is skipped, so the set accumulates over several calls. An interrupted run (zoo
-logs without a complete CSV) is restarted from scratch rather than resumed with the zoo's ``-i``: that path
-calls ``learn()`` with ``reset_num_timesteps=True``, so the step counter restarts at 0 and with it the
-warm-up, every start step (landmarks, dynamics, GCMR) and the evaluation timesteps; and it loads the replay
-buffer only from ``replay_buffer.pkl``, while the checkpoints of ``--save-freq`` write
-``rl_model_replay_buffer_<n>_steps.pkl``. A resumed run would not be the run that was interrupted.
+A run whose CSV is complete is skipped, so the set accumulates over several calls. An interrupted run (its CSV
+missing or short) is resumed where it can be:
+
+- ``hier_td3`` configurations checkpoint at every evaluation (``--save-freq <eval-freq> --save-replay-buffer``:
+  ``rl_model_<k>_steps.zip`` with both levels' buffers in ``rl_model_replay_buffer_<k>_steps.pkl``). The next
+  call resumes from the newest complete checkpoint (model and buffers written, and its evaluation at step k
+  recorded) with the zoo's ``-i``: sb3-hrl's zoo plugin continues the step counter, so warm-up and every start
+  step keep their place, and the run trains up to ``--steps`` in total, into a new zoo folder. The CSV joins the
+  evaluations of the run's zoo folders in order, each folder's rows up to the step the next one resumed from
+  (the steps after a checkpoint are trained again, so their first evaluations are dropped). ``wall_time_s`` of a
+  resumed row is the accumulated wall time at its checkpoint's evaluation plus the resumed process's own monitor
+  clock: the time spent training the steps the curve shows, without the steps trained again, the pause or the
+  process start-up. A run made with a smaller ``--steps`` is continued the same way. Older checkpoints are
+  deleted as newer ones land (a PointMaze buffer is ~80 MB), so a run keeps its newest one. The resumed run is
+  the same run statistically, not bit for bit: the zoo seeds the random generators again and the interrupted
+  episodes start anew.
+- ``td3_her`` (plain zoo ``TD3``, whose ``-i`` resets the step counter and with it warm-up and evaluation
+  steps) is restarted from scratch, as is a run whose logs hold no complete checkpoint yet or were made under
+  another evaluation protocol or preset file.
 
 The plot reads the CSVs (not ``rl_zoo3.plots``: its scripts parse their own command line and draw the
 standard error, while the papers' curves are mean +- std).
@@ -22,16 +35,21 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
+import math
 import os
+import re
 import shlex
 import shutil
 import subprocess
 import sys
+import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -39,6 +57,13 @@ from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config
 
 DEFAULT_CONFIGS = ("hiro", "aclg", "aclg_gcmr", "td3_her")
 CSV_COLUMNS = ("steps", "success_rate", "mean_reward", "std_reward", "wall_time_s")
+# The zoo algorithm whose -i resumes (sb3-hrl's zoo plugin continues its step counter); TD3's restarts.
+RESUMABLE_ALGO = "hier_td3"
+# Where a run's zoo folders and the checkpoint each was resumed from are recorded, in its log folder.
+RECORD_NAME = "segments.json"
+# How often the checkpoints that a newer one replaces are deleted while a zoo run trains.
+PRUNE_INTERVAL_S = 15.0
+_CHECKPOINT = re.compile(r"^rl_model_(?:replay_buffer_)?(?P<step>\d+)_steps\.(?:zip|pkl)$")
 
 
 @dataclass(frozen=True)
@@ -66,6 +91,18 @@ class Run:
     def log_dir(self) -> Path:
         return self.out / "zoo_logs" / self.name
 
+    @property
+    def record_path(self) -> Path:
+        return self.log_dir / RECORD_NAME
+
+    @property
+    def resumable(self) -> bool:
+        return self.config.algo == RESUMABLE_ALGO
+
+    def zoo_folder(self, name: str) -> Path:
+        """A zoo run folder (``<env>_<n>``) of this run."""
+        return self.log_dir / self.config.algo / name
+
 
 @dataclass(frozen=True)
 class Schedule:
@@ -81,9 +118,28 @@ class Schedule:
         return self.steps // self.eval_freq * self.eval_freq
 
 
-def zoo_command(run: Run, schedule: Schedule, threads: int, device: str) -> list[str]:
-    """The ``rl_zoo3.train`` command line of a run."""
-    return [
+@dataclass(frozen=True)
+class Checkpoint:
+    """A ``--save-freq`` checkpoint of a zoo folder: the model at ``step`` and the buffers saved with it."""
+
+    folder: Path
+    step: int
+
+    @property
+    def model(self) -> Path:
+        return self.folder / f"rl_model_{self.step}_steps.zip"
+
+    @property
+    def buffer(self) -> Path:
+        return self.folder / f"rl_model_replay_buffer_{self.step}_steps.pkl"
+
+
+def zoo_command(
+    run: Run, schedule: Schedule, threads: int, device: str, resume_from: Path | None = None
+) -> list[str]:
+    """The ``rl_zoo3.train`` command line of a run; hier_td3 checkpoints at every evaluation, ``resume_from``
+    (a checkpoint zip) continues from there."""
+    command = [
         sys.executable, "-m", "rl_zoo3.train",
         "--algo", run.config.algo,
         "--env", run.env_id,
@@ -97,6 +153,11 @@ def zoo_command(run: Run, schedule: Schedule, threads: int, device: str) -> list
         "--device", device,
         "-f", str(run.log_dir.resolve()),
     ]  # fmt: skip
+    if run.resumable:
+        command += ["--save-freq", str(schedule.eval_freq), "--save-replay-buffer"]
+    if resume_from is not None:
+        command += ["-i", str(resume_from.resolve())]
+    return command
 
 
 def read_csv(path: Path) -> dict[str, np.ndarray]:
@@ -117,20 +178,32 @@ def is_complete(run: Run, schedule: Schedule) -> bool:
     return len(steps) > 0 and steps[-1] >= schedule.last_eval
 
 
-def evaluation_rows(save_path: Path) -> list[dict[str, float]]:
+def _monitor_episodes(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Lengths and clock (``l``, ``t``) of the episodes of a ``monitor.csv``; a row cut short by a kill is left out."""
+    lengths, clock = [], []
+    with open(path, newline="") as file:
+        next(file)  # the monitor's JSON header line
+        for row in csv.DictReader(file):
+            try:
+                lengths.append(int(row["l"]))
+                clock.append(float(row["t"]))
+            except (TypeError, ValueError, KeyError):
+                continue
+    return np.array(lengths, dtype=np.int64), np.array(clock, dtype=float)
+
+
+def evaluation_rows(save_path: Path, start_step: int = 0) -> list[dict[str, float]]:
     """CSV rows from a zoo run folder: ``evaluations.npz`` (rewards, successes) and ``0.monitor.csv``.
 
     Wall time is the monitor's clock (seconds since the training env was created, evaluations included) at
-    the last training episode that ended by each evaluation step.
+    the last training episode that ended by each evaluation step. ``start_step`` is the step the folder's run
+    resumed from: its episodes count from there.
     """
     evaluations = np.load(save_path / "evaluations.npz")
     if "successes" not in evaluations:
         raise ValueError(f"{save_path}/evaluations.npz has no successes: the env does not report info['is_success'].")
-    with open(save_path / "0.monitor.csv", newline="") as file:
-        next(file)  # the monitor's JSON header line
-        episodes = list(csv.DictReader(file))
-    ends = np.cumsum([int(row["l"]) for row in episodes])
-    clock = np.array([float(row["t"]) for row in episodes])
+    lengths, clock = _monitor_episodes(save_path / "0.monitor.csv")
+    ends = start_step + np.cumsum(lengths)
     rows = []
     for steps, rewards, successes in zip(evaluations["timesteps"], evaluations["results"], evaluations["successes"]):
         finished = np.searchsorted(ends, steps, side="right")
@@ -153,29 +226,203 @@ def write_atomically(path: Path, text: str) -> None:
     os.replace(partial, path)
 
 
-def train(run: Run, schedule: Schedule, threads: int, device: str, benchmark_command: str) -> str | None:
-    """Train one run from scratch with the zoo and write its CSV; returns an error message, or None."""
-    shutil.rmtree(run.log_dir, ignore_errors=True)
-    run.log_dir.mkdir(parents=True)
-    command = zoo_command(run, schedule, threads, device)
-    log = run.log_dir / "train.log"
-    started = datetime.now(timezone.utc)
-    with open(log, "w") as output:
+def protocol(run: Run, schedule: Schedule) -> dict[str, Any]:
+    """What a run's checkpoints must share with this call to be resumed: task, seed, preset, evaluation."""
+    return {
+        "env": run.env_id,
+        "config": run.config.name,
+        "algo": run.config.algo,
+        "seed": run.seed,
+        "eval_freq": schedule.eval_freq,
+        "eval_episodes": schedule.eval_episodes,
+        "config_sha256": hashlib.sha256(run.config.path.read_bytes()).hexdigest(),
+    }
+
+
+def read_record(run: Run) -> dict[str, Any] | None:
+    """The run's record of its zoo folders (``segments.json``), or None where there is none (or it is unreadable)."""
+    try:
+        record = json.loads(run.record_path.read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and isinstance(record.get("segments"), list) else None
+
+
+def zoo_folder_ids(run: Run) -> list[int]:
+    """The numbers ``n`` of the run's zoo folders ``<env>_<n>``, as the zoo's ``get_latest_run_id`` reads them."""
+    ids = []
+    for path in (run.log_dir / run.config.algo).glob(f"{run.env_id}_*"):
+        suffix = path.name[len(run.env_id) + 1 :]
+        if suffix.isdigit():
+            ids.append(int(suffix))
+    return sorted(ids)
+
+
+def evaluated_steps(folder: Path) -> set[int]:
+    """The evaluation steps recorded in a zoo folder; none where ``evaluations.npz`` is missing or cut short."""
+    try:
+        with np.load(folder / "evaluations.npz") as evaluations:
+            return {int(step) for step in evaluations["timesteps"]}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return set()
+
+
+def usable_checkpoints(run: Run, record: dict[str, Any]) -> list[Checkpoint]:
+    """The checkpoints a run can resume from, oldest first: in a recorded zoo folder, model and buffers both written
+    (each is renamed into place when complete), and the evaluation at their step recorded (the zoo checkpoints
+    before it evaluates, so a kill in between leaves a checkpoint whose evaluation row is missing)."""
+    usable = []
+    for index, segment in enumerate(record["segments"]):
+        folder = run.zoo_folder(segment["folder"])
+        steps = evaluated_steps(folder)
+        for model in folder.glob("rl_model_*_steps.zip"):
+            match = _CHECKPOINT.match(model.name)
+            if match is None or "replay_buffer" in model.name:
+                continue
+            checkpoint = Checkpoint(folder, int(match["step"]))
+            if checkpoint.buffer.is_file() and checkpoint.step in steps:
+                usable.append((checkpoint.step, index, checkpoint))
+    return [checkpoint for _, _, checkpoint in sorted(usable, key=lambda item: item[:2])]
+
+
+def prune_checkpoints(run: Run, record: dict[str, Any]) -> None:
+    """Delete the checkpoints older than the newest usable one (each carries a full copy of the buffers); newer,
+    still incomplete ones are kept."""
+    usable = usable_checkpoints(run, record)
+    if not usable:
+        return
+    newest = usable[-1].step
+    for segment in record["segments"]:
+        for path in run.zoo_folder(segment["folder"]).glob("rl_model_*_steps.*"):
+            match = _CHECKPOINT.match(path.name)
+            if match is not None and int(match["step"]) < newest:
+                path.unlink(missing_ok=True)
+
+
+def plan(run: Run, schedule: Schedule) -> tuple[Checkpoint | None, str | None]:
+    """How an incomplete run goes on: the checkpoint to resume from (None: from scratch) and why, for the user
+    (None: no logs, nothing to say)."""
+    if not run.log_dir.exists():
+        return None, None
+    if not run.resumable:
+        why = f"the zoo's -i would restart {run.config.algo}'s step counter"
+        return None, f"logs without a complete CSV: restarting from scratch ({why})"
+    record = read_record(run)
+    if record is None:
+        return None, f"logs without {RECORD_NAME} (made by an older version?): restarting from scratch"
+    if record.get("protocol") != protocol(run, schedule):
+        return None, "logs of another evaluation protocol or preset file: restarting from scratch"
+    usable = usable_checkpoints(run, record)
+    if not usable:
+        return None, "logs without a complete checkpoint and its evaluation: restarting from scratch"
+    checkpoint = usable[-1]
+    where = checkpoint.model.relative_to(run.log_dir)
+    if checkpoint.step >= schedule.last_eval:
+        return checkpoint, f"its zoo logs reach step {checkpoint.step}: writing the CSV from them ({where})"
+    return checkpoint, f"incomplete: resuming from step {checkpoint.step} ({where})"
+
+
+def chain_rows(run: Run, record: dict[str, Any], last: str) -> tuple[list[dict[str, float]], list[dict[str, Any]]]:
+    """The CSV rows of the run that ends in zoo folder ``last``, and its segments (the folders it went through,
+    first to last).
+
+    Each folder contributes the evaluations after the step it resumed from, up to the step the next one resumed
+    from; wall times accumulate (see the module docstring).
+    """
+    segments = {segment["folder"]: segment for segment in record["segments"]}
+    chain = []
+    name: str | None = last
+    while name is not None:
+        if name not in segments or any(segment["folder"] == name for segment in chain):
+            raise ValueError(f"zoo folder {name} of {run.log_dir} is not (or circularly) in {RECORD_NAME}")
+        chain.append(segments[name])
+        resumed_from = segments[name]["resumed_from"]
+        name = None if resumed_from is None else Path(resumed_from).parent.name
+    chain.reverse()
+    rows: list[dict[str, float]] = []
+    offset = 0.0
+    for index, segment in enumerate(chain):
+        start = segment["start_step"]
+        end = chain[index + 1]["start_step"] if index + 1 < len(chain) else math.inf
+        for row in evaluation_rows(run.zoo_folder(segment["folder"]), start_step=start):
+            if start < row["steps"] <= end:
+                rows.append({**row, "wall_time_s": offset + row["wall_time_s"]})
+        if rows and math.isfinite(rows[-1]["wall_time_s"]):
+            offset = rows[-1]["wall_time_s"]  # the wall time at the checkpoint the next folder resumed from
+    steps = [row["steps"] for row in rows]
+    if any(later <= earlier for earlier, later in zip(steps, steps[1:])):
+        raise ValueError(f"the evaluation steps of {run.log_dir} do not increase: {steps}")
+    return rows, chain
+
+
+def _run_zoo(run: Run, record: dict[str, Any], command: list[str], log: Path, threads: int) -> int:
+    """Run the zoo, appending its output to ``log``; while it trains, delete the checkpoints it has replaced."""
+    with open(log, "a") as output:
+        output.write(f"$ {shlex.join(command)}\n")
+        output.flush()
         # Started in the log folder, so a source checkout in the caller's directory cannot shadow the installed
         # package the zoo's start-up hook registers.
-        result = subprocess.run(
+        process = subprocess.Popen(
             command, cwd=run.log_dir, stdout=output, stderr=subprocess.STDOUT,
-            env={**os.environ, "OMP_NUM_THREADS": str(threads)}, check=False,
+            env={**os.environ, "OMP_NUM_THREADS": str(threads)},
         )  # fmt: skip
-    tail = "".join(log.read_text().splitlines(keepends=True)[-30:])
-    if result.returncode != 0:
-        return f"rl_zoo3.train exited with {result.returncode} (log: {log}):\n{tail}"
-    save_paths = sorted((run.log_dir / run.config.algo).glob(f"{run.env_id}_*"))
-    if len(save_paths) != 1 or not (save_paths[0] / "evaluations.npz").is_file():
-        return f"no single zoo run folder with evaluations.npz under {run.log_dir} (log: {log}):\n{tail}"
-    rows = evaluation_rows(save_paths[0])
+        try:
+            while True:
+                try:
+                    return process.wait(timeout=PRUNE_INTERVAL_S)
+                except subprocess.TimeoutExpired:
+                    if run.resumable:
+                        try:
+                            prune_checkpoints(run, record)
+                        except OSError as exc:  # pruning saves disk; it must not stop the training
+                            print(f"{run.name}: could not delete old checkpoints: {exc}", file=sys.stderr)
+        finally:
+            if process.poll() is None:  # this thread was stopped: do not leave the zoo training unattended
+                process.kill()
+                process.wait()
+
+
+def train(
+    run: Run, schedule: Schedule, threads: int, device: str, benchmark_command: str, resume: Checkpoint | None = None
+) -> str | None:
+    """Train one run with the zoo, from scratch or (``resume``) from a checkpoint of its logs, and write its CSV;
+    returns an error message, or None."""
+    record = read_record(run) if resume is not None else None
+    if record is None:
+        resume = None
+        shutil.rmtree(run.log_dir, ignore_errors=True)
+        run.log_dir.mkdir(parents=True)
+        record = {"protocol": protocol(run, schedule), "segments": []}
+    log = run.log_dir / "train.log"
+    if resume is not None and resume.step >= schedule.last_eval:
+        last = resume.folder.name  # the zoo got there, the CSV did not: nothing left to train
+    else:
+        ids = zoo_folder_ids(run)
+        for number in ids:  # the zoo processes of this run are gone: their half-written saves are garbage
+            for partial in run.zoo_folder(f"{run.env_id}_{number}").glob(".*.partial"):
+                partial.unlink(missing_ok=True)
+        last = f"{run.env_id}_{(ids[-1] if ids else 0) + 1}"  # the folder the zoo will create (get_latest_run_id + 1)
+        command = zoo_command(run, schedule, threads, device, None if resume is None else resume.model)
+        record["segments"].append(
+            {
+                "folder": last,
+                "resumed_from": None if resume is None else str(resume.model.relative_to(run.log_dir)),
+                "start_step": 0 if resume is None else resume.step,
+                "zoo_command": shlex.join(command),
+                "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            }
+        )
+        write_atomically(run.record_path, json.dumps(record, indent=2) + "\n")
+        returncode = _run_zoo(run, record, command, log, threads)
+        tail = "".join(log.read_text().splitlines(keepends=True)[-30:]) if log.is_file() else ""
+        if returncode != 0:
+            return f"rl_zoo3.train exited with {returncode} (log: {log}):\n{tail}"
+        if not (run.zoo_folder(last) / "evaluations.npz").is_file():
+            return f"no zoo run folder {run.zoo_folder(last)} with evaluations.npz (log: {log}):\n{tail}"
+    rows, chain = chain_rows(run, record, last)
     if not rows or rows[-1]["steps"] < schedule.last_eval:
         return f"the run stopped before its evaluation at step {schedule.last_eval} (interrupted?); log: {log}"
+
     def cell(row: dict[str, float], column: str) -> str:
         return str(row[column]) if column == "steps" else f"{row[column]:.6g}"
 
@@ -188,22 +435,31 @@ def train(run: Run, schedule: Schedule, threads: int, device: str, benchmark_com
         "eval_freq": schedule.eval_freq,
         "eval_episodes": schedule.eval_episodes,
         "config_file": str(run.config.path.resolve()),
-        "zoo_command": shlex.join(command),
+        "zoo_command": chain[0]["zoo_command"],
+        # Each resume: the step it continued from, the checkpoint (under zoo_logs/<run>/) and the zoo command.
+        "resumed": [
+            {"step": s["start_step"], "checkpoint": s["resumed_from"], "zoo_command": s["zoo_command"]}
+            for s in chain[1:]
+        ],
         "benchmark_command": benchmark_command,
         "threads": threads,
-        "started": started.isoformat(timespec="seconds"),
+        "started": chain[0]["started"],
         "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "cpu_count": os.cpu_count(),
     }
     write_atomically(run.meta_path, json.dumps(meta, indent=2) + "\n")
     write_atomically(run.csv_path, "\n".join(lines) + "\n")
+    if run.resumable:
+        prune_checkpoints(run, record)
     return None
 
 
-def train_or_report(run: Run, schedule: Schedule, threads: int, device: str, benchmark_command: str) -> str | None:
+def train_or_report(
+    run: Run, schedule: Schedule, threads: int, device: str, benchmark_command: str, resume: Checkpoint | None = None
+) -> str | None:
     """:func:`train`, with an unexpected error turned into its message so the other runs go on."""
     try:
-        return train(run, schedule, threads, device, benchmark_command)
+        return train(run, schedule, threads, device, benchmark_command, resume)
     except Exception as exc:  # one broken run (unreadable logs, a full disk) must not stop the others
         return f"{type(exc).__name__}: {exc}"
 
@@ -251,7 +507,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--configs",
         default=",".join(DEFAULT_CONFIGS),
-        help="Comma-separated configurations: preset names of hyperparams/ or td3_her (default: %(default)s).",
+        help="Comma-separated configurations: preset names of hyperparams/ (hier_td3, checkpointed at every "
+        "evaluation and resumed when interrupted) or td3_her (plain zoo TD3, restarted when interrupted) "
+        "(default: %(default)s).",
     )
     parser.add_argument("--seeds", type=int, default=3, help="Seeds 0 .. N-1 per configuration (default: %(default)s).")
     parser.add_argument("--steps", type=int, default=100_000, help="Training steps per run (default: %(default)s).")
@@ -291,16 +549,21 @@ def main(args: argparse.Namespace) -> int:
             "--seeds", str(args.seeds), "--steps", str(args.steps), "--eval-freq", str(args.eval_freq),
             "--eval-episodes", str(args.eval_episodes), "--out", str(args.out), "--threads", str(args.threads),
         ]
+        + (["--hyperparams", str(args.hyperparams)] if args.hyperparams is not None else [])
     )  # fmt: skip
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     jobs = args.jobs or max(1, cores // args.threads)
+    plans = {}
     for run in todo:
-        if run.log_dir.exists():
-            print(f"{run.name}: logs without a complete CSV (interrupted, or fewer steps): restarting from scratch")
+        plans[run], reason = plan(run, schedule)
+        if reason is not None:
+            print(f"{run.name}: {reason}")
     if todo:
         print(f"training {len(todo)} run(s), {min(jobs, len(todo))} at a time: {', '.join(run.name for run in todo)}")
         with ThreadPoolExecutor(max_workers=jobs) as pool:
-            errors = pool.map(lambda run: train_or_report(run, schedule, args.threads, args.device, command), todo)
+            errors = pool.map(
+                lambda run: train_or_report(run, schedule, args.threads, args.device, command, plans[run]), todo
+            )
             for run, error in zip(todo, errors):
                 if error is None:
                     print(f"{run.name}: done ({run.csv_path})")
