@@ -377,3 +377,26 @@ def test_each_preset_trains_through_the_zoo_with_its_features_on(preset: str, tm
         assert {"osrp_loss", "gradient_penalty", "dynamics_holdout_mse", "relabel_shift"} <= logged
     if preset in ("higl", "aclg", "aclg_gcmr"):
         assert {"landmark_loss", "adjacency_network_loss"} <= logged
+
+
+@pytest.mark.slow
+def test_two_optimize_workers_share_one_journal_storage(tmp_path: Path) -> None:
+    """The multi-machine recipe on one machine: two ``--optimize`` workers, one Optuna journal file."""
+    journal = tmp_path / "study.log"
+    args = [
+        sys.executable, "-m", "rl_zoo3.train", *ZOO_ARGS, "-n", "600", "-optimize", "--n-trials", "1",
+        "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots", "--storage", str(journal),
+        "--study-name", "shared", "-params", "policy_kwargs:'dict(net_arch=[16])'",
+    ]  # fmt: skip
+    workers = [
+        subprocess.Popen([*args, "-f", str(tmp_path / f"logs{i}"), "--seed", str(i)], cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        for i in range(2)
+    ]
+    for worker in workers:
+        _, stderr = worker.communicate(timeout=900)
+        assert worker.returncode == 0, stderr[-3000:]
+    import optuna
+
+    storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(str(journal)))
+    trials = optuna.load_study(study_name="shared", storage=storage).trials
+    assert len(trials) == 2 and {t.state for t in trials} == {optuna.trial.TrialState.COMPLETE}
