@@ -376,3 +376,18 @@ def test_learn_resumes_a_killed_zoo_run(tmp_path: Path, capsys) -> None:
     assert data["steps"].tolist() == [1000, 2000]  # monotone, no duplicate, up to the budget
     assert np.all(np.diff(data["wall_time_s"]) > 0)
     assert learn.evaluated_steps(first.with_name(f"{ENV_ID}_2")) == {2000}
+
+
+def test_flop_model_defaults_follow_the_algorithm() -> None:
+    """The FLOP model repeats HierarchicalTD3's defaults as its own: they must not drift apart."""
+    import inspect
+
+    from sb3_hrl import HierarchicalTD3
+    from sb3_hrl.benchmark import flops
+    from sb3_hrl.losses import GOALS_PER_STATE, SUBGOALS_PER_GOAL
+
+    algorithm = {k: p.default for k, p in inspect.signature(HierarchicalTD3.__init__).parameters.items()}
+    model = {k: p.default for k, p in inspect.signature(flops.hierarchical_step_flops).parameters.items()}
+    shared = {k for k in model if k in algorithm}
+    assert len(shared) > 20 and {k: model[k] for k in shared} == {k: algorithm[k] for k in shared}
+    assert (model["planning_goals_per_state"], model["planning_subgoals_per_goal"]) == (GOALS_PER_STATE, SUBGOALS_PER_GOAL)
