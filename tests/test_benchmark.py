@@ -128,6 +128,49 @@ def test_speed_report(tmp_path: Path) -> None:
     assert report["summary"]["matmul_flops_per_s"] > 1e8
 
 
+def test_speed_with_subprocess_envs(tmp_path: Path) -> None:
+    """Two SubprocVecEnv envs in the benchmark's own (spawned, non-daemonic) process, with the override reaching
+    both configurations."""
+    report_path = tmp_path / "speed.json"
+    args = ["speed", "--env", ENV_ID, "--configs", "hiro", "--steps", "40", "--warmup-steps", "40", "--repeats", "1"]
+    args += ["--n-envs", "2", "--vec-env", "subproc", "--set", "gradient_steps=-1", "--threads", "1"]
+    assert main([*args, "--json", str(report_path)]) == 0
+    report = json.loads(report_path.read_text())
+    assert report["skipped"] == {}
+    assert {(run["config"], run["n_envs"], run["vec_env"], run["gradient_steps"]) for run in report["runs"]} == {
+        ("td3", 2, "subproc", -1),
+        ("hiro", 2, "subproc", -1),
+    }
+
+
+def test_speed_rejects_an_unknown_override() -> None:
+    with pytest.raises(SystemExit, match="gradient_stepz"):
+        main(["speed", "--configs", "hiro", "--set", "gradient_stepz=2"])
+
+
+@pytest.mark.parametrize("algo", ["td3", "hier"])
+def test_floor_per_env_step_follows_n_envs_and_gradient_steps(algo: str) -> None:
+    """SB3 trains once per train_freq steps of every env: 2 envs with gradient_steps=-1 do the updates of one env
+    with gradient_steps=1 per env step, and 2 envs with gradient_steps=1 half of them."""
+    from stable_baselines3 import TD3
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_hrl import HierarchicalTD3
+    from sb3_hrl.benchmark.speed import model_flops
+
+    def low_update_flops(n_envs: int, gradient_steps: int) -> float:
+        env = make_vec_env(ENV_ID, n_envs=n_envs)
+        algo_class = TD3 if algo == "td3" else HierarchicalTD3
+        model = algo_class("MultiInputPolicy", env, gradient_steps=gradient_steps, policy_kwargs={"net_arch": [8]})
+        flops = model_flops(model)
+        return sum(flops.get(key, 0.0) for key in ("update", "low_critic", "low_actor"))
+
+    one = low_update_flops(1, 1)
+    assert one > 0
+    assert low_update_flops(2, -1) == pytest.approx(one)
+    assert low_update_flops(2, 1) == pytest.approx(one / 2)
+
+
 def write_run(out: Path, config: str, seed: int, steps: list[int], success: list[float], eval_freq: int = 1000) -> None:
     """A finished run's CSV and metadata, as the learn command writes them."""
     name = f"{ENV_ID}_{config}_seed{seed}"

@@ -10,7 +10,8 @@ import pytest
 import torch as th
 
 from sb3_hrl.benchmark.__main__ import main
-from sb3_hrl.benchmark.soak import SIZE_KEYS, non_finite_weights, parse_overrides
+from sb3_hrl.benchmark.configs import parse_overrides
+from sb3_hrl.benchmark.soak import SIZE_KEYS, non_finite_weights
 
 ENV_ID = "PointMazeU-v0"
 TINY_EARLY = {

@@ -10,7 +10,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
@@ -130,3 +132,19 @@ def model_spec(config: Config, env_id: str) -> ModelSpec:
         kwargs = {key: value for key, value in kwargs.items() if key in accepted}
     algo_class = HierarchicalTD3 if config.algo == "hier_td3" else TD3
     return ModelSpec(algo_class, policy, kwargs, env_wrapper)
+
+
+def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
+    """``["key=value", ...]`` as constructor arguments, each value read as YAML (``null``, ``[1, 2]``,
+    ``{net_arch: [16]}``); a number YAML 1.1 leaves a string (``1e-3``) is read as a float."""
+    overrides = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise SystemExit(f"--set takes key=value (e.g. --set critic_updates_per_step=1), got {pair!r}.")
+        value = yaml.safe_load(text)
+        if isinstance(value, str):
+            with contextlib.suppress(ValueError):
+                value = float(value)
+        overrides[key] = value
+    return overrides

@@ -21,23 +21,20 @@ Output: ``<out>.csv`` (one row per record), ``<out>.json`` (command, machine, se
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import sys
 import time
 import warnings
-from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch as th
-import yaml
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 
-from sb3_hrl.benchmark.configs import find_config, model_spec
+from sb3_hrl.benchmark.configs import find_config, model_spec, parse_overrides
 from sb3_hrl.benchmark.speed import machine, peak_rss_mb
 
 AUXILIARY_NETWORKS = ("dynamics", "adjacency_network", "rnd")
@@ -140,22 +137,6 @@ class SoakRecorder(BaseCallback):
         self._last_time, self._last_step = now, self.num_timesteps
         if self.verbose:
             print(", ".join(f"{key}={value:.6g}" for key, value in row.items()), file=sys.stderr, flush=True)
-
-
-def parse_overrides(pairs: Sequence[str]) -> dict[str, Any]:
-    """``["key=value", ...]`` as constructor arguments, each value read as YAML (``null``, ``[1, 2]``,
-    ``{net_arch: [16]}``); a number YAML 1.1 leaves a string (``1e-3``) is read as a float."""
-    overrides = {}
-    for pair in pairs:
-        key, sep, text = pair.partition("=")
-        if not sep or not key:
-            raise SystemExit(f"--set takes key=value (e.g. --set critic_updates_per_step=1), got {pair!r}.")
-        value = yaml.safe_load(text)
-        if isinstance(value, str):
-            with contextlib.suppress(ValueError):
-                value = float(value)
-        overrides[key] = value
-    return overrides
 
 
 def summarise(rows: list[dict[str, float]], warm_fraction: float = 0.25) -> dict[str, Any]:

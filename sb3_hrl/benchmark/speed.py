@@ -29,15 +29,15 @@ import time
 import warnings
 from collections import defaultdict
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import torch as th
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec
+from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, matmul_rate, td3_step_flops
 
 DEFAULT_CONFIGS = ("td3", "hiro", "aclg", "gcmr", "aclg_gcmr")
@@ -70,6 +70,7 @@ SECTIONS = (
 )
 # Sections reported inside the high-level update (the table's "high" includes them).
 HIGH_PARTS = ("correction", "landmark_selection")
+VEC_ENVS = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
 
 
 class SectionTimer:
@@ -199,6 +200,8 @@ def features_on(model: Any) -> dict[str, Any]:
 def model_flops(model: Any) -> dict[str, float]:
     """FLOPs per env step of a built model, from its settings (see ``sb3_hrl.benchmark.flops``)."""
     action_dim = model.action_space.shape[0]
+    collected = model.train_freq.frequency * model.n_envs
+    gradient_steps = collected if model.gradient_steps < 0 else model.gradient_steps
     if not hasattr(model, "subgoal_scheme"):  # SB3's TD3
         return td3_step_flops(
             model.actor.features_dim,
@@ -207,13 +210,15 @@ def model_flops(model: Any) -> dict[str, float]:
             model.policy.critic_kwargs["n_critics"],
             model.batch_size,
             model.policy_delay,
-            model.train_freq.frequency,
-            model.gradient_steps,
+            collected,
+            gradient_steps,
         )
     parameters = inspect.signature(hierarchical_step_flops).parameters
     keyword_only = [name for name, parameter in parameters.items() if parameter.kind == inspect.Parameter.KEYWORD_ONLY]
     settings = {name: getattr(model, name) for name in keyword_only if hasattr(model, name)}
-    settings["train_freq"] = model.train_freq.frequency
+    # Per env step: SB3 trains every train_freq steps of each of the n_envs envs, gradient_steps=-1 meaning as
+    # many gradient steps as env steps were collected.
+    settings.update(train_freq=collected, gradient_steps=gradient_steps)
     settings.update(net_arch=model.policy.net_arch, n_critics=model.policy.n_critics)
     graph = getattr(model, "landmark_graph", None)
     if graph is not None and graph.n_landmarks > 0:  # the landmarks the run really had
@@ -240,6 +245,9 @@ class RunSpec:
     seed: int
     threads: int | None
     device: str
+    n_envs: int = 1
+    vec_env: str = "dummy"
+    overrides: dict[str, Any] = field(default_factory=dict)
 
 
 def measure(run: RunSpec) -> dict[str, Any]:
@@ -252,11 +260,19 @@ def measure(run: RunSpec) -> dict[str, Any]:
     import sb3_hrl  # noqa: F401  (registers the tasks)
 
     spec = model_spec(run.config, run.env_id)
-    kwargs = {**spec.kwargs, **early_starts(spec.algo_class, spec.kwargs, run.warmup_steps)}
+    accepted = inspect.signature(spec.algo_class).parameters
+    # TD3 takes the overrides it has (e.g. gradient_steps), as it takes the preset's entries.
+    kwargs = {**spec.kwargs, **{key: value for key, value in run.overrides.items() if key in accepted}}
+    kwargs.update(early_starts(spec.algo_class, kwargs, run.warmup_steps))
     device = th.device(run.device)
     rss_before = peak_rss_mb()
     timer = SectionTimer(device)
-    env = TimedVecEnv(make_vec_env(run.env_id, n_envs=1, seed=run.seed, wrapper_class=spec.env_wrapper), timer)
+    # "sb3_hrl:<id>" makes gymnasium import sb3_hrl (which registers the tasks) in SubprocVecEnv's env processes.
+    env_id = run.env_id if ":" in run.env_id else f"sb3_hrl:{run.env_id}"
+    venv = make_vec_env(
+        env_id, n_envs=run.n_envs, seed=run.seed, wrapper_class=spec.env_wrapper, vec_env_cls=VEC_ENVS[run.vec_env]
+    )
+    env = TimedVecEnv(venv, timer)
     model = spec.algo_class(spec.policy, env, seed=run.seed, device=device, verbose=0, **kwargs)
     timed_paths = instrument(model, timer)
     model.learn(run.warmup_steps)
@@ -284,14 +300,39 @@ def measure(run: RunSpec) -> dict[str, Any]:
         # The floor's rate: the better of the measurements just before and after the timed steps.
         "matmul_flops_per_s": max(rate_before, matmul_rate(device=device)),
         "threads": th.get_num_threads(),
+        "n_envs": run.n_envs,
+        "vec_env": run.vec_env,
+        "gradient_steps": model.gradient_steps,
         "timed": timed_paths,
     }
 
 
+def _send_result(connection: Any, function: Callable[..., Any], args: tuple[Any, ...]) -> None:
+    try:
+        connection.send((True, function(*args)))
+    except Exception as exc:
+        connection.send((False, exc))
+    finally:
+        connection.close()
+
+
 def run_isolated(function: Callable[..., Any], *args: Any) -> Any:
-    """``function(*args)`` in a fresh spawned process (exceptions are re-raised here)."""
-    with multiprocessing.get_context("spawn").Pool(1, maxtasksperchild=1) as pool:
-        return pool.apply(function, args)
+    """``function(*args)`` in a fresh spawned process (exceptions are re-raised here). Not a ``Pool``: its
+    workers are daemonic and may not start the env processes of a ``SubprocVecEnv``."""
+    context = multiprocessing.get_context("spawn")
+    receiver, sender = context.Pipe(duplex=False)
+    process = context.Process(target=_send_result, args=(sender, function, args))
+    process.start()
+    sender.close()
+    try:
+        succeeded, value = receiver.recv()
+    except EOFError:
+        process.join()
+        raise RuntimeError(f"The benchmark process died (exit code {process.exitcode}) before reporting.") from None
+    process.join()
+    if not succeeded:
+        raise value
+    return value
 
 
 def machine() -> dict[str, Any]:
@@ -387,7 +428,8 @@ def format_table(report: dict[str, Any]) -> str:
     notes = [
         f"{settings['env']}: {settings['steps']} timed steps after {settings['warmup_steps']} warm-up steps, "
         f"median of {settings['repeats']} interleaved repeat(s), device {settings['device']}, "
-        f"{report['runs'][0]['threads']} torch thread(s); matmul 2048x300 @ 300x300: {rate:.1f} GFLOP/s.",
+        f"{report['runs'][0]['threads']} torch thread(s), {settings['n_envs']} {settings['vec_env']} env(s), "
+        f"gradient_steps {report['runs'][0]['gradient_steps']}; matmul 2048x300 @ 300x300: {rate:.1f} GFLOP/s.",
         "xTD3: step time over td3's in the same round. Time columns: ms per env step; 'high' includes 'corr' and "
         "'lm-sel'. floor: FLOPs per step (without dynamics training) at the matmul rate, in ms; xfloor: "
         "(ms/step - dynamics) / floor. RSS: peak resident memory of the run's process, the "
@@ -432,13 +474,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch.set_num_threads per run (default: torch's).")
     parser.add_argument("--device", default="cpu", help="Torch device of the models, e.g. cuda (default: %(default)s).")
     parser.add_argument("--hyperparams", type=Path, default=None, help="Folder of the presets (default: shipped ones).")
+    parser.add_argument("--n-envs", type=int, default=1, help="Training envs per run (default: %(default)s).")
+    parser.add_argument(
+        "--vec-env", choices=sorted(VEC_ENVS), default="dummy", help="VecEnv of the training envs (default: %(default)s)."
+    )
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="Override a constructor argument of every configuration that takes it (value read as YAML), e.g. "
+        "--set gradient_steps=-1 for one gradient step per collected env step with --n-envs.",
+    )
     parser.add_argument("--json", type=Path, default=None, help="Also write the full report (every run) to this file.")
 
 
 def main(args: argparse.Namespace) -> int:
     names = [BASELINE] + [name for name in args.configs.split(",") if name and name != BASELINE]
-    if args.steps < 1 or args.repeats < 1 or args.warmup_steps < 0:
-        raise SystemExit("--steps and --repeats must be >= 1 and --warmup-steps >= 0.")
+    if args.steps < 1 or args.repeats < 1 or args.warmup_steps < 0 or args.n_envs < 1:
+        raise SystemExit("--steps, --repeats and --n-envs must be >= 1 and --warmup-steps >= 0.")
+    overrides = parse_overrides(args.overrides)
+    from sb3_hrl import HierarchicalTD3
+
+    unknown = sorted(set(overrides) - set(inspect.signature(HierarchicalTD3).parameters))
+    if unknown:
+        raise SystemExit(f"--set {unknown}: not constructor arguments of HierarchicalTD3 (see its docstring).")
     if "td3_her" in names:
         raise SystemExit("td3_her is a configuration of the learn command; speed compares against plain td3.")
     configs, skipped = [], {}
@@ -452,7 +513,10 @@ def main(args: argparse.Namespace) -> int:
     runs: list[dict[str, Any]] = []
     for repeat in range(args.repeats):
         for config in list(configs):
-            spec = RunSpec(config, args.env, args.steps, args.warmup_steps, repeat, args.threads, args.device)
+            spec = RunSpec(
+                config, args.env, args.steps, args.warmup_steps, repeat, args.threads, args.device,
+                args.n_envs, args.vec_env, overrides,
+            )  # fmt: skip
             try:
                 run = run_isolated(measure, spec)
             except (TypeError, ValueError, KeyError, FileNotFoundError) as exc:  # e.g. a preset the model rejects
