@@ -121,7 +121,8 @@ def test_speed_report(tmp_path: Path) -> None:
         assert sum(summary["ms_per_step"].values()) == pytest.approx(summary["step_ms"], rel=1e-6)
         assert summary["ms_per_step"]["env"] > 0 and summary["ms_per_step"]["low_update"] > 0
         assert summary["floor"]["floor_ms"] > 0 and summary["floor"]["measured_over_floor"] > 1
-        assert summary["peak_rss_mb"] > summary["rss_before_model_mb"] > 0
+        # Peaks: the imports can set both in a run this short, so the run's peak is only never below.
+        assert summary["peak_rss_mb"] >= summary["rss_before_model_mb"] > 0
         assert summary["features_at_start"] == [{"learning": True}]
     assert configs["hiro"]["ms_per_step"]["high_update"] > 0 and configs["hiro"]["ms_per_step"]["correction"] > 0
     assert configs["td3"]["ms_per_step"]["high_update"] == 0
