@@ -59,6 +59,10 @@ def test_soak_records_every_interval(soak_run) -> None:
     assert final["landmarks"] == 4 and final["novelty_queue"] == 0
     assert final["adjacency_cells"] > 0 and final["adjacency_pairs"] > 0
     assert rows[0]["landmarks"] == 0
+    # The model trains at steps 100 (its start step) and 200, after the recorder's callback of the same step; the
+    # penalty and the planning term run once it is trained.
+    assert [row["dynamics_fits"] for row in rows] == [0, 1, 2]
+    assert [row["gcmr_active"] for row in rows] == [0, 1, 1]
 
 
 def test_soak_report(soak_run) -> None:

@@ -93,6 +93,16 @@ def structure_sizes(model: Any) -> dict[str, int]:
     }
 
 
+def features_on(model: Any) -> dict[str, int]:
+    """Which costly features were working at the record: dynamics fits so far, and whether the gradient penalty
+    and planning term (``gcmr_active``) run (-1 where the model has none)."""
+    dynamics = getattr(model, "dynamics", None)
+    return {
+        "dynamics_fits": int(dynamics.n_fits) if dynamics is not None else -1,
+        "gcmr_active": int(model.gcmr_active) if dynamics is not None else -1,
+    }
+
+
 class SoakRecorder(BaseCallback):
     """Records memory, speed, structure sizes and weight health every ``every`` steps.
 
@@ -130,6 +140,7 @@ class SoakRecorder(BaseCallback):
             "buffer_mb": buffer_mb,
             "rss_minus_buffer_mb": rss - buffer_mb,
             **structure_sizes(self.model),
+            **features_on(self.model),
             "non_finite_weights": non_finite_weights(self.model),
             "skipped_updates": self.model._n_skipped_updates,
         }
