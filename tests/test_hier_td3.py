@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -360,3 +361,50 @@ def test_a_fixed_seed_gives_identical_training() -> None:
     (logs_a, weights_a), (logs_b, weights_b) = run(), run()
     assert "train/landmark_loss" in logs_a and logs_a == logs_b
     assert all(th.equal(a, b) for a, b in zip(weights_a, weights_b))
+
+
+class LossTrace(BaseCallback):
+    """Every logged train/ value after every env step (the logger's running means before a dump)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.trace: list[dict[str, float]] = []
+
+    def _on_step(self) -> bool:
+        self.trace.append({k: v for k, v in self.model.logger.name_to_value.items() if k.startswith("train/")})
+        return True
+
+
+@pytest.mark.slow
+def test_a_fixed_seed_gives_identical_losses_with_every_feature_on_a_mujoco_task() -> None:
+    """ACLG+GCMR on PointMazeU-v0 (MuJoCo, TimeFeatureWrapper) with the graph, the adjacency network, the
+    dynamics model, the model-based correction, the penalty and the planning term all working within 1,500
+    steps: two runs with one seed log the same losses at every step and end with the same weights."""
+    from sb3_contrib.common.wrappers import TimeFeatureWrapper
+
+    import sb3_hrl  # noqa: F401  (registers the tasks)
+
+    early = dict(learning_starts=100, landmark_start_step=300, dynamics_start_step=300, gcmr_start_step=300)
+    kwargs = dict(
+        policy_kwargs=dict(net_arch=[16]), batch_size=16, high_batch_size=8, seed=3, correction="model",
+        soft_relabel_shift=1.0, gradient_penalty_coef=1.0, rollout_planning_coef=1e-3, rollout_planning_freq=2,
+        landmark_loss="aclg", adjacency_coef=1.0, adjacency_train_freq=500, adjacency_epochs=1,
+        n_coverage_landmarks=4, n_novelty_landmarks=4, landmark_refresh_freq=100, dynamics_train_freq=500,
+        dynamics_kwargs=dict(hidden_size=16, max_epochs=2), **early,
+    )  # fmt: skip
+
+    def run() -> tuple[list[dict[str, float]], list[th.Tensor]]:
+        env = make_vec_env("PointMazeU-v0", n_envs=1, seed=3, wrapper_class=TimeFeatureWrapper)
+        model = HierarchicalTD3("MultiInputPolicy", env, **kwargs)
+        trace = LossTrace()
+        model.learn(1500, callback=trace)
+        modules = (model.policy, model.dynamics, model.adjacency_network, model.rnd)
+        return trace.trace, [t.detach().clone() for m in modules for t in (*m.parameters(), *m.buffers())]
+
+    (trace_a, weights_a), (trace_b, weights_b) = run(), run()
+    seen = set().union(*trace_a)
+    keys = ("low_critic_loss", "high_critic_loss", "relabel_shift", "gradient_penalty", "osrp_loss", "landmark_loss")
+    for key in (*keys, "adjacency_loss", "dynamics_nll"):
+        assert f"train/{key}" in seen, key
+    assert trace_a == trace_b
+    assert all(th.equal(a, b) for a, b in zip(weights_a, weights_b, strict=True))
