@@ -200,6 +200,8 @@ def features_on(model: Any) -> dict[str, Any]:
 def model_flops(model: Any) -> dict[str, float]:
     """FLOPs per env step of a built model, from its settings (see ``sb3_hrl.benchmark.flops``)."""
     action_dim = model.action_space.shape[0]
+    # Per env step: SB3 trains every train_freq steps of each of the n_envs envs, gradient_steps=-1 meaning as
+    # many gradient steps as env steps were collected.
     collected = model.train_freq.frequency * model.n_envs
     gradient_steps = collected if model.gradient_steps < 0 else model.gradient_steps
     if not hasattr(model, "subgoal_scheme"):  # SB3's TD3
@@ -216,8 +218,6 @@ def model_flops(model: Any) -> dict[str, float]:
     parameters = inspect.signature(hierarchical_step_flops).parameters
     keyword_only = [name for name, parameter in parameters.items() if parameter.kind == inspect.Parameter.KEYWORD_ONLY]
     settings = {name: getattr(model, name) for name in keyword_only if hasattr(model, name)}
-    # Per env step: SB3 trains every train_freq steps of each of the n_envs envs, gradient_steps=-1 meaning as
-    # many gradient steps as env steps were collected.
     settings.update(train_freq=collected, gradient_steps=gradient_steps)
     settings.update(net_arch=model.policy.net_arch, n_critics=model.policy.n_critics)
     graph = getattr(model, "landmark_graph", None)
