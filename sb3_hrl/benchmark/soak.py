@@ -93,7 +93,7 @@ def structure_sizes(model: Any) -> dict[str, int]:
     }
 
 
-def features_on(model: Any) -> dict[str, int]:
+def gcmr_state(model: Any) -> dict[str, int]:
     """Which costly features were working at the record: dynamics fits so far, and whether the gradient penalty
     and planning term (``gcmr_active``) run (-1 where the model has none)."""
     dynamics = getattr(model, "dynamics", None)
@@ -140,7 +140,7 @@ class SoakRecorder(BaseCallback):
             "buffer_mb": buffer_mb,
             "rss_minus_buffer_mb": rss - buffer_mb,
             **structure_sizes(self.model),
-            **features_on(self.model),
+            **gcmr_state(self.model),
             "non_finite_weights": non_finite_weights(self.model),
             "skipped_updates": self.model._n_skipped_updates,
         }
@@ -191,6 +191,11 @@ def plot(rows: list[dict[str, float]], out: Path) -> None:
     plt.close(fig)
 
 
+def _csv_cell(value: float) -> str:
+    """Measurements to 6 significant digits; counts (steps, sizes) exactly, also past a million."""
+    return f"{value:.6g}" if isinstance(value, float) else str(value)
+
+
 def command_line(args: argparse.Namespace) -> str:
     """The command that reproduces this run."""
     words = ["python -m sb3_hrl.benchmark soak", f"--env {args.env}", f"--config {args.config}"]
@@ -228,7 +233,8 @@ def main(args: argparse.Namespace) -> int:
     if config.algo != "hier_td3":
         raise SystemExit(f"The soak runs a HierarchicalTD3 preset; {args.config!r} is {config.algo}.")
     spec = model_spec(config, args.env)
-    kwargs = {**spec.kwargs, **parse_overrides(args.overrides)}
+    overrides = parse_overrides(args.overrides)
+    kwargs = {**spec.kwargs, **overrides}
     env = make_vec_env(args.env, n_envs=1, seed=args.seed, wrapper_class=spec.env_wrapper)
     model = spec.algo_class(spec.policy, env, seed=args.seed, device=args.device, verbose=0, **kwargs)
     recorder = SoakRecorder(args.every, verbose=1)
@@ -238,11 +244,11 @@ def main(args: argparse.Namespace) -> int:
 
     args.out.parent.mkdir(parents=True, exist_ok=True)
     columns = list(recorder.rows[0])
-    lines = [",".join(columns)] + [",".join(f"{row[c]:.6g}" for c in columns) for row in recorder.rows]
+    lines = [",".join(columns)] + [",".join(_csv_cell(row[c]) for c in columns) for row in recorder.rows]
     args.out.with_suffix(".csv").write_text("\n".join(lines) + "\n")
     report = {
         "command": command_line(args),
-        "overrides": parse_overrides(args.overrides),
+        "overrides": overrides,
         "machine": {**start_machine, "load_average_end": os.getloadavg()},
         "summary": summarise(recorder.rows),
     }
