@@ -219,7 +219,7 @@ def plot_landmarks(
         th.as_tensor(reset_obs[key], dtype=graph.landmark_ag.dtype, device=device)
         for key in ("observation", "achieved_goal", "desired_goal")
     )
-    args = (model.low_level_value, model.landmark_clip_value, model.landmark_goal_threshold)
+    args = (model.landmark_value, model.landmark_clip_value, model.landmark_goal_threshold)
     path = planned_path(graph, obs, ag, goal_t, *args)
     _, plan = graph.select(obs[None], ag[None], goal_t[None], *args)
 

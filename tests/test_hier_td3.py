@@ -251,10 +251,27 @@ def test_landmark_callback_is_added_once() -> None:
     assert refreshes == [150, 200]  # added by itself when the user passes none
 
 
+def test_bfloat16_landmark_values_stay_close_to_float32_and_build_a_float32_graph() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **SMALL, **GUIDED, **PRESETS["aclg"], landmark_precision="bfloat16")
+    model.learn(200, log_interval=10_000)
+    graph = model.landmark_graph
+    assert graph.n_landmarks > 0 and graph.edges.dtype == graph.closure.dtype == th.float32
+    assert th.isfinite(th.tensor(model.logger.name_to_value["landmarks/mean_path_value"]))
+    obs, ag = graph.landmark_obs, graph.landmark_ag
+    with th.no_grad():
+        reduced = model.landmark_value(obs, ag, ag.flip(0))
+        model.landmark_precision = "float32"
+        full = model.landmark_value(obs, ag, ag.flip(0))
+    assert reduced.dtype == th.float32
+    assert not th.equal(reduced, full)  # the autocast took effect
+    th.testing.assert_close(reduced, full, rtol=0.03, atol=0.03 * float(full.abs().max()))
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
         (dict(landmark_loss="pig"), "landmark_loss"),
+        (dict(landmark_loss="aclg", landmark_precision="float16"), "landmark_precision"),
         (dict(landmark_loss="aclg", n_coverage_landmarks=2000), "n_coverage_landmarks"),
         (dict(adjacency_coef=1.0, adjacency_factor=0.1), "adjacency_factor"),
         (dict(adjacency_coef=-1.0), "adjacency_coef"),

@@ -52,7 +52,8 @@ DYNAMICS_MODEL_KWARGS = ("n_members", "hidden_size", "learning_rate", "batch_siz
 DYNAMICS_DATA_DEFAULTS: dict[str, Any] = {"target": "one_step", "recent_samples": 10_000, "max_samples": 50_000}
 """How the dynamics model's training rows are chosen (see ``HierarchicalTD3.train_dynamics``)."""
 DYNAMICS_TARGETS = ("one_step", "segment")
-GCMR_PRECISIONS = {"float32": None, "bfloat16": th.bfloat16}
+PRECISIONS = {"float32": None, "bfloat16": th.bfloat16}
+"""The autocast dtype of each ``gcmr_precision`` / ``landmark_precision`` (``None``: no autocast)."""
 
 
 def check_goal_env_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
@@ -185,6 +186,10 @@ class HierarchicalTD3(TD3):
         rollouts of relabeling, the gradient penalty and the planning term) under torch autocast: 2-3x faster
         on CPUs with bf16 matmuls and on recent GPUs, at bf16's ~3 significant digits in those terms. The TD
         losses and the optimiser steps stay in float32.
+    :param landmark_precision: ``"float32"``, or ``"bfloat16"`` to evaluate the landmark graph's low-level values
+        (its rebuild and the per-sample planning, the largest cost of an ACLG step) under torch autocast: about
+        2.5x faster on CPUs with bf16 matmuls, at ~3 significant digits in the edge values, so near-tied
+        landmarks may be chosen differently. The values are returned, pruned and closed in float32.
     :param on_non_finite: What a NaN or inf loss does: ``"raise"`` stops training with a FloatingPointError
         naming the loss (the weights stay those of the previous step); ``"skip"`` skips that update (a relabeling
         whose model rollout diverged keeps the stored subgoals) and counts it in ``train/skipped_updates``.
@@ -263,6 +268,7 @@ class HierarchicalTD3(TD3):
         gcmr_start_step: int = 20_000,
         on_non_finite: str = "raise",
         gcmr_precision: str = "float32",
+        landmark_precision: str = "float32",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -352,6 +358,7 @@ class HierarchicalTD3(TD3):
         self.gcmr_start_step = gcmr_start_step
         self.on_non_finite = on_non_finite
         self.gcmr_precision = gcmr_precision
+        self.landmark_precision = landmark_precision
         self._n_skipped_updates = 0
         self._n_high_updates = 0
         self._n_low_critic_updates = 0
@@ -368,8 +375,9 @@ class HierarchicalTD3(TD3):
     def _check_config(self) -> None:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"Unknown correction={self.correction!r}: use one of {tuple(CORRECTIONS)}.")
-        if self.gcmr_precision not in GCMR_PRECISIONS:
-            raise ValueError(f"Unknown gcmr_precision={self.gcmr_precision!r}: use one of {tuple(GCMR_PRECISIONS)}.")
+        for name in ("gcmr_precision", "landmark_precision"):
+            if getattr(self, name) not in PRECISIONS:
+                raise ValueError(f"Unknown {name}={getattr(self, name)!r}: use one of {tuple(PRECISIONS)}.")
         if self.on_non_finite not in ("raise", "skip"):
             raise ValueError(f"Unknown on_non_finite={self.on_non_finite!r}: use 'raise' or 'skip'.")
         if self.soft_relabel_norm not in SOFT_RELABEL_NORMS:
@@ -492,10 +500,14 @@ class HierarchicalTD3(TD3):
         """Whether a GCMR component (or the foresight correction) needs the dynamics model."""
         return "dynamics" in auxiliary_networks(vars(self))
 
+    def _autocast(self, precision: str) -> th.autocast:
+        """Torch autocast at ``precision`` (a key of :data:`PRECISIONS`) on the model's device."""
+        dtype = PRECISIONS[precision]
+        return th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
+
     def _gcmr_autocast(self) -> th.autocast:
         """The precision of GCMR's large extra computations (``gcmr_precision``)."""
-        dtype = GCMR_PRECISIONS[self.gcmr_precision]
-        return th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
+        return self._autocast(self.gcmr_precision)
 
     @property
     def gcmr_active(self) -> bool:
@@ -908,6 +920,11 @@ class HierarchicalTD3(TD3):
         inputs = self.policy.low_input(observation, target - achieved_goal)
         return th.min(th.cat(low.critic(inputs, low.actor(inputs)), dim=1), dim=1).values
 
+    def landmark_value(self, observation: th.Tensor, achieved_goal: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """:meth:`low_level_value` at ``landmark_precision``, returned in float32: the landmark graph's edges."""
+        with self._autocast(self.landmark_precision):
+            return self.low_level_value(observation, achieved_goal, target).float()
+
     def _high_actor_step(self, batch: SegmentBatch, inputs: th.Tensor) -> dict[str, float]:
         """-Q1 plus the guidance terms of HRAC (adjacency) and HIGL/ACLG (landmark)."""
         high, scheme = self.policy.high, self.subgoal_scheme
@@ -928,7 +945,7 @@ class HierarchicalTD3(TD3):
                 batch.observation[:k],
                 achieved_goal,
                 batch.desired_goal[:k],
-                self.low_level_value,
+                self.landmark_value,
                 self.landmark_clip_value,
                 self.landmark_goal_threshold,
             )
@@ -964,7 +981,7 @@ class HierarchicalTD3(TD3):
         if len(self.novelty_queue) > 0:
             obs = th.cat([obs, self.novelty_queue.observations])
             ag = th.cat([ag, self.novelty_queue.achieved_goals])
-        self.landmark_graph.build(obs, ag, self.low_level_value, self.landmark_clip_value, n_coverage)
+        self.landmark_graph.build(obs, ag, self.landmark_value, self.landmark_clip_value, n_coverage)
         self.last_landmark_refresh = self.num_timesteps
         self.logger.record("landmarks/n_coverage", n_coverage)
         self.logger.record("landmarks/n_novelty", len(self.novelty_queue))
