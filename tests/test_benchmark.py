@@ -129,19 +129,22 @@ def test_speed_report(tmp_path: Path) -> None:
     assert report["summary"]["matmul_flops_per_s"] > 1e8
 
 
-def test_speed_with_subprocess_envs(tmp_path: Path) -> None:
-    """Two SubprocVecEnv envs in the benchmark's own (spawned, non-daemonic) process, with the override reaching
-    both configurations."""
+def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:
+    """Two SubprocVecEnv envs in the benchmark's own (spawned, non-daemonic) process, with one override reaching
+    both configurations and one only the configuration that takes it."""
     report_path = tmp_path / "speed.json"
     args = ["speed", "--env", ENV_ID, "--configs", "hiro", "--steps", "40", "--warmup-steps", "40", "--repeats", "1"]
     args += ["--n-envs", "2", "--vec-env", "subproc", "--set", "gradient_steps=-1", "--threads", "1"]
-    assert main([*args, "--json", str(report_path)]) == 0
+    assert main([*args, "--set", "landmark_precision=bfloat16", "--json", str(report_path)]) == 0
     report = json.loads(report_path.read_text())
     assert report["skipped"] == {}
     assert {(run["config"], run["n_envs"], run["vec_env"], run["gradient_steps"]) for run in report["runs"]} == {
         ("td3", 2, "subproc", -1),
         ("hiro", 2, "subproc", -1),
     }
+    configs = report["summary"]["configs"]
+    assert configs["hiro"]["reduced_precision"] == ["landmark_precision"] and configs["td3"]["reduced_precision"] == []
+    assert "hiro: landmark_precision below float32" in capsys.readouterr().out
 
 
 def test_speed_rejects_an_unknown_override() -> None:

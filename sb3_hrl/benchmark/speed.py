@@ -44,6 +44,7 @@ DEFAULT_CONFIGS = ("td3", "hiro", "aclg", "gcmr", "aclg_gcmr")
 BASELINE = "td3"
 START_STEPS = ("landmark_start_step", "dynamics_start_step", "gcmr_start_step")
 # (attribute paths on the model, section): the first path the model has is timed, the JSON lists which.
+PRECISION_ARGS = ("gcmr_precision", "landmark_precision")
 TIMED_METHODS = (
     (("_sample_action",), "collection"),
     (("_store_transition",), "collection"),
@@ -303,6 +304,7 @@ def measure(run: RunSpec) -> dict[str, Any]:
         "n_envs": run.n_envs,
         "vec_env": run.vec_env,
         "gradient_steps": model.gradient_steps,
+        "reduced_precision": [name for name in PRECISION_ARGS if getattr(model, name, "float32") != "float32"],
         "timed": timed_paths,
     }
 
@@ -391,6 +393,7 @@ def summarise(runs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
             },
             "features_at_start": [run["features_at_start"] for run in repeats],
             "calls": repeats[-1]["calls"],
+            "reduced_precision": repeats[-1].get("reduced_precision", []),
             "repeats": len(repeats),
         }
     return {"matmul_flops_per_s": rate, "configs": summary}
@@ -443,6 +446,12 @@ def format_table(report: dict[str, Any]) -> str:
                 f"{name}: dynamics training on a full buffer (60k rows, max epochs, every dynamics_train_freq steps) "
                 f"adds {full:.2f} ms/step to the floor; this window measured {s['ms_per_step']['dynamics']:.2f} "
                 f"ms/step ({rounds} round(s) on the little data of the warm-up)."
+            )
+    for name, s in configs.items():
+        if s["reduced_precision"]:
+            notes.append(
+                f"{name}: {', '.join(s['reduced_precision'])} below float32; its floor is at the float32 matmul "
+                "rate, so xfloor < 1 is possible."
             )
     for name, s in configs.items():
         off = sorted({key for state in s["features_at_start"] for key, value in state.items() if not value})
