@@ -11,10 +11,12 @@ import numpy as np
 import pytest
 import torch as th
 
+from goal_envs import PlaneGoalEnv
+from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main
 from sb3_hrl.benchmark.configs import PresetNotFoundError, find_config
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, mlp_flops, td3_step_flops
-from sb3_hrl.benchmark import learn
+from sb3_hrl.benchmark import learn, speed
 from sb3_hrl.benchmark.learn import CSV_COLUMNS, Schedule, evaluation_rows
 from sb3_hrl.benchmark.speed import SECTIONS, SectionTimer, timed
 
@@ -131,7 +133,8 @@ def test_speed_report(tmp_path: Path) -> None:
 
 def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:
     """Two SubprocVecEnv envs in the benchmark's own (spawned, non-daemonic) process, with one override reaching
-    both configurations and one only the configuration that takes it."""
+    both configurations and one only the configuration that takes it (where it changes nothing: HIRO plans
+    with no landmarks)."""
     report_path = tmp_path / "speed.json"
     args = ["speed", "--env", ENV_ID, "--configs", "hiro", "--steps", "40", "--warmup-steps", "40", "--repeats", "1"]
     args += ["--n-envs", "2", "--vec-env", "subproc", "--set", "gradient_steps=-1", "--threads", "1"]
@@ -142,9 +145,21 @@ def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:
         ("td3", 2, "subproc", -1),
         ("hiro", 2, "subproc", -1),
     }
-    configs = report["summary"]["configs"]
-    assert configs["hiro"]["reduced_precision"] == ["landmark_precision"] and configs["td3"]["reduced_precision"] == []
-    assert "hiro: landmark_precision below float32" in capsys.readouterr().out
+    assert all(config["reduced_precision"] == [] for config in report["summary"]["configs"].values())
+    assert "below float32" not in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "reduced"),
+    [
+        (dict(), []),
+        (dict(landmark_precision="bfloat16", gcmr_precision="bfloat16"), []),  # HIRO: neither is used
+        (dict(landmark_loss="aclg", landmark_precision="bfloat16", gcmr_precision="bfloat16"), ["landmark_precision"]),
+        (dict(correction="model", gcmr_precision="bfloat16"), ["gcmr_precision"]),
+    ],
+)
+def test_reduced_precision_names_only_the_settings_that_change_a_computation(kwargs: dict, reduced: list) -> None:
+    assert speed.reduced_precision(HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **kwargs)) == reduced
 
 
 def test_speed_rejects_an_unknown_override() -> None:

@@ -44,7 +44,6 @@ DEFAULT_CONFIGS = ("td3", "hiro", "aclg", "gcmr", "aclg_gcmr")
 BASELINE = "td3"
 START_STEPS = ("landmark_start_step", "dynamics_start_step", "gcmr_start_step")
 # (attribute paths on the model, section): the first path the model has is timed, the JSON lists which.
-PRECISION_ARGS = ("gcmr_precision", "landmark_precision")
 TIMED_METHODS = (
     (("_sample_action",), "collection"),
     (("_store_transition",), "collection"),
@@ -198,6 +197,15 @@ def features_on(model: Any) -> dict[str, Any]:
     return state
 
 
+def reduced_precision(model: Any) -> list[str]:
+    """The precision arguments below float32 that change a computation of this model (``[]`` for SB3's TD3)."""
+    in_use = {
+        "gcmr_precision": getattr(model, "dynamics", None) is not None,
+        "landmark_precision": getattr(model, "landmark_loss", None) is not None,
+    }
+    return [name for name, used in in_use.items() if used and getattr(model, name) != "float32"]
+
+
 def model_flops(model: Any) -> dict[str, float]:
     """FLOPs per env step of a built model, from its settings (see ``sb3_hrl.benchmark.flops``)."""
     action_dim = model.action_space.shape[0]
@@ -304,7 +312,7 @@ def measure(run: RunSpec) -> dict[str, Any]:
         "n_envs": run.n_envs,
         "vec_env": run.vec_env,
         "gradient_steps": model.gradient_steps,
-        "reduced_precision": [name for name in PRECISION_ARGS if getattr(model, name, "float32") != "float32"],
+        "reduced_precision": reduced_precision(model),
         "timed": timed_paths,
     }
 
