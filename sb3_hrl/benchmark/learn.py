@@ -464,13 +464,28 @@ def train_or_report(
         return f"{type(exc).__name__}: {exc}"
 
 
-def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> Path | None:
-    """Mean +- std success rate over the complete seeds of each configuration, to ``<out>/<env>_success_rate.png``."""
+def configs_with_results(env_id: str, out: Path, presets: Path | None) -> list[Config]:
+    """The configurations that have a run's CSV for ``env_id`` in ``out`` (names of unknown presets are left out)."""
+    names = sorted({path.stem.rsplit("_seed", 1)[0].removeprefix(f"{env_id}_") for path in out.glob(f"{env_id}_*_seed*.csv")})
+    found = []
+    for name in names:
+        try:
+            found.append(find_config(name, presets))
+        except PresetNotFoundError:
+            continue
+    return found
+
+
+def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> tuple[Path | None, list[str]]:
+    """Mean +- std success rate over the complete seeds of each configuration, to ``<out>/<env>_success_rate.png``.
+
+    :return: The PNG's path (``None`` when no configuration has a complete run) and the configurations drawn.
+    """
     from matplotlib.figure import Figure
 
     figure = Figure(figsize=(7, 4.5))
     axes = figure.subplots()
-    drawn = 0
+    drawn = []
     for config in configs:
         curves = []
         for csv_path in sorted(out.glob(f"{env_id}_{config.name}_seed*.csv")):
@@ -487,9 +502,9 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> P
         line = axes.plot(steps, mean, label=f"{config.name} ({len(curves)} seed{'s' * (len(curves) > 1)})")[0]
         low, high = np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1)
         axes.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
-        drawn += 1
-    if drawn == 0:
-        return None
+        drawn.append(config.name)
+    if not drawn:
+        return None, drawn
     axes.set_xlabel("env steps")
     axes.set_ylabel("success rate (evaluation goal)")
     axes.set_ylim(-0.02, 1.02)
@@ -499,7 +514,7 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> P
     axes.legend(loc="upper left")
     path = out / f"{env_id}_success_rate.png"
     figure.savefig(path, dpi=150, bbox_inches="tight")
-    return path
+    return path, drawn
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -570,6 +585,8 @@ def main(args: argparse.Namespace) -> int:
                 else:
                     failed[run.name] = error
                     print(f"{run.name}: FAILED: {error}", file=sys.stderr)
-    png = plot(args.env, configs, args.out, schedule)
-    print(f"plot: {png}" if png else "plot: no complete run to draw yet")
+    # The folder's set accumulates over calls, so the plot shows every configuration with results in it.
+    earlier = [config for config in configs_with_results(args.env, args.out, args.hyperparams) if config not in configs]
+    png, drawn = plot(args.env, configs + earlier, args.out, schedule)
+    print(f"plot: {png} ({', '.join(drawn)})" if png else "plot: no complete run to draw yet")
     return 1 if failed else 0
