@@ -17,6 +17,17 @@ import numpy as np
 import torch as th
 
 
+def zeros_on_demand(shape: tuple[int, ...], dtype: th.dtype, device: th.device) -> th.Tensor:
+    """A zero tensor whose CPU memory becomes resident only as it is written, like SB3's numpy buffers.
+
+    ``th.zeros`` fills its memory at once, so a 200k-row buffer would hold its full size from the first step;
+    numpy's calloc-backed zeros leave the untouched pages to the kernel. On an accelerator ``th.zeros`` is used.
+    """
+    if device.type != "cpu":
+        return th.zeros(shape, dtype=dtype, device=device)
+    return th.from_numpy(np.zeros(shape, dtype=th.empty(0, dtype=dtype).numpy().dtype))
+
+
 class TensorRing:
     """A ring buffer of named tensor fields with a common first (row) dimension.
 
@@ -29,7 +40,7 @@ class TensorRing:
         if capacity < 1:
             raise ValueError(f"Buffer capacity must be >= 1, got {capacity}.")
         self.capacity, self.device = capacity, th.device(device)
-        self.data = {name: th.zeros((capacity, *shape), dtype=dtype, device=self.device) for name, (shape, dtype) in fields.items()}
+        self.data = {name: zeros_on_demand((capacity, *shape), dtype, self.device) for name, (shape, dtype) in fields.items()}
         self.pos, self.full = 0, False
 
     def __len__(self) -> int:

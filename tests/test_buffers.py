@@ -1,4 +1,7 @@
+from pathlib import Path
+
 import numpy as np
+import pytest
 import torch as th
 
 from sb3_hrl.buffers import SegmentBuffer, SegmentRecorder, StepBuffer, TensorRing
@@ -10,6 +13,22 @@ def test_ring_wraps_and_overwrites_oldest() -> None:
     ring.add({"x": np.array([3.0, 4.0])})
     assert len(ring) == 3 and ring.full
     assert ring.data["x"].tolist() == [4.0, 2.0, 3.0]
+
+
+def resident_mib() -> float:
+    return int(Path("/proc/self/statm").read_text().split()[1]) * 4096 / 2**20
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="reads the resident set from /proc")
+def test_ring_memory_becomes_resident_only_as_rows_are_written() -> None:
+    before = resident_mib()
+    ring = TensorRing(1_000_000, {"x": ((50,), th.float32), "done": ((), th.bool), "n": ((), th.int64)}, th.device("cpu"))
+    allocated = resident_mib()
+    assert allocated - before < 20  # 209 MiB of fields, none of them touched yet
+    ring.add({"x": np.ones((250_000, 50)), "done": np.ones(250_000, dtype=bool), "n": np.arange(250_000)})
+    assert resident_mib() - allocated > 45  # the 250k rows written: 50 MiB of x
+    assert {name: t.dtype for name, t in ring.data.items()} == {"x": th.float32, "done": th.bool, "n": th.int64}
+    assert not ring.data["x"][250_000:].any() and not ring.data["done"][250_000:].any()
 
 
 def test_step_buffer_samples_named_fields() -> None:
