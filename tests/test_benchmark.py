@@ -153,9 +153,11 @@ def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:
     ("kwargs", "reduced"),
     [
         (dict(), []),
-        (dict(landmark_precision="bfloat16", gcmr_precision="bfloat16"), []),  # HIRO: neither is used
-        (dict(landmark_loss="aclg", landmark_precision="bfloat16", gcmr_precision="bfloat16"), ["landmark_precision"]),
+        (dict(landmark_precision="bfloat16"), []),  # HIRO plans with no landmarks
+        (dict(correction="none", gcmr_precision="bfloat16"), []),
+        (dict(gcmr_precision="bfloat16"), ["gcmr_precision"]),  # HIRO's correction
         (dict(correction="model", gcmr_precision="bfloat16"), ["gcmr_precision"]),
+        (dict(landmark_loss="aclg", landmark_precision="bfloat16", gcmr_precision="bfloat16"), ["gcmr_precision", "landmark_precision"]),
     ],
 )
 def test_reduced_precision_names_only_the_settings_that_change_a_computation(kwargs: dict, reduced: list) -> None:

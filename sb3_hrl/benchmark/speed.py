@@ -69,6 +69,8 @@ SECTIONS = (
     "other",
 )
 # Sections reported inside the high-level update (the table's "high" includes them).
+NETWORK_CORRECTIONS = ("hiro", "model", "foresight")
+"""The corrections that evaluate networks (``none`` and ``hac`` only copy subgoals)."""
 HIGH_PARTS = ("correction", "landmark_selection")
 VEC_ENVS = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
 
@@ -200,7 +202,8 @@ def features_on(model: Any) -> dict[str, Any]:
 def reduced_precision(model: Any) -> list[str]:
     """The precision arguments below float32 that change a computation of this model (``[]`` for SB3's TD3)."""
     in_use = {
-        "gcmr_precision": getattr(model, "dynamics", None) is not None,
+        # The relabeling runs under it whatever the correction (HIRO's candidates too), as do the GCMR terms.
+        "gcmr_precision": getattr(model, "correction", "none") in NETWORK_CORRECTIONS or getattr(model, "dynamics", None) is not None,
         "landmark_precision": getattr(model, "landmark_loss", None) is not None,
     }
     return [name for name, used in in_use.items() if used and getattr(model, name) != "float32"]

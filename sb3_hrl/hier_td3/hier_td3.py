@@ -182,8 +182,9 @@ class HierarchicalTD3(TD3):
     :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
     :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
         has been trained (``correction="model"`` uses the model as soon as it is trained).
-    :param gcmr_precision: ``"float32"``, or ``"bfloat16"`` to run GCMR's large extra computations (the model
-        rollouts of relabeling, the gradient penalty and the planning term) under torch autocast: 2-3x faster
+    :param gcmr_precision: ``"float32"``, or ``"bfloat16"`` to run GCMR's large extra computations (the
+        relabeling's candidate evaluation, model rollouts or HIRO's low-actor log-likelihoods, the gradient
+        penalty and the planning term) under torch autocast: 2-3x faster
         on CPUs with bf16 matmuls and on recent GPUs, at bf16's ~3 significant digits in those terms. The TD
         losses and the optimiser steps stay in float32.
     :param landmark_precision: ``"float32"``, or ``"bfloat16"`` to evaluate the landmark graph's low-level values
