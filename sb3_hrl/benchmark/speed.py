@@ -39,6 +39,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 
 from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, matmul_rate, td3_step_flops
+from sb3_hrl.relabel import MODEL_CORRECTIONS
 
 DEFAULT_CONFIGS = ("td3", "hiro", "aclg", "gcmr", "aclg_gcmr")
 BASELINE = "td3"
@@ -69,8 +70,6 @@ SECTIONS = (
     "other",
 )
 # Sections reported inside the high-level update (the table's "high" includes them).
-NETWORK_CORRECTIONS = ("hiro", "model", "foresight")
-"""The corrections that evaluate networks (``none`` and ``hac`` only copy subgoals)."""
 HIGH_PARTS = ("correction", "landmark_selection")
 VEC_ENVS = {"dummy": DummyVecEnv, "subproc": SubprocVecEnv}
 
@@ -201,9 +200,11 @@ def features_on(model: Any) -> dict[str, Any]:
 
 def reduced_precision(model: Any) -> list[str]:
     """The precision arguments below float32 that change a computation of this model (``[]`` for SB3's TD3)."""
+    # The relabeling runs under gcmr_precision whatever the correction, as do the GCMR terms; "none" and "hac"
+    # evaluate no network.
+    corrects_with_networks = getattr(model, "correction", "none") in ("hiro", *MODEL_CORRECTIONS)
     in_use = {
-        # The relabeling runs under it whatever the correction (HIRO's candidates too), as do the GCMR terms.
-        "gcmr_precision": getattr(model, "correction", "none") in NETWORK_CORRECTIONS or getattr(model, "dynamics", None) is not None,
+        "gcmr_precision": corrects_with_networks or getattr(model, "dynamics", None) is not None,
         "landmark_precision": getattr(model, "landmark_loss", None) is not None,
     }
     return [name for name, used in in_use.items() if used and getattr(model, name) != "float32"]
