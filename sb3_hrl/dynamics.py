@@ -11,6 +11,7 @@ member drawn at random, so a prediction costs one member's forward pass rather t
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import torch as th
 from torch import nn
@@ -46,6 +47,11 @@ class DynamicsFit:
     holdout_mse: float
     epochs: int
     n_samples: int
+
+
+def _forget_trained(module: DynamicsEnsemble, incompatible_keys: Any) -> None:
+    """After a load, ``is_trained`` reads the loaded ``n_fits`` once."""
+    module._trained = None
 
 
 class DynamicsEnsemble(nn.Module):
@@ -101,12 +107,17 @@ class DynamicsEnsemble(nn.Module):
         self.register_buffer("state_low", th.full((state_dim,), -th.inf))
         self.register_buffer("state_high", th.full((state_dim,), th.inf))
         self.register_buffer("n_fits", th.zeros((), dtype=th.long))
+        # Whether n_fits > 0, kept on the host: it is asked at every update, and reading the buffer would stall a GPU.
+        self._trained: bool | None = False
+        self.register_load_state_dict_post_hook(_forget_trained)
         self.optimizer = th.optim.Adam(self.parameters(), lr=learning_rate, fused=True)
 
     @property
     def is_trained(self) -> bool:
         """Whether at least one training round ran: GCMR's components wait for it."""
-        return int(self.n_fits) > 0
+        if self._trained is None:
+            self._trained = bool(self.n_fits > 0)
+        return self._trained
 
     def forward(self, state: th.Tensor, action: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Mean and bounded log-variance of ``s' - s`` for member-major inputs ``[n_members, batch, dim]``."""
@@ -198,4 +209,5 @@ class DynamicsEnsemble(nn.Module):
                 total += float(loss.detach()) * rows.shape[1]
             last_nll = total / n_train / self.n_members
         self.n_fits += 1
+        self._trained = True
         return DynamicsFit(nll=last_nll, holdout_mse=best, epochs=epoch, n_samples=n)

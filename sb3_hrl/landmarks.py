@@ -42,10 +42,11 @@ def farthest_point_sampling(points: th.Tensor, k: int, min_distance: float = 1e-
     gaps = th.zeros(k, dtype=points.dtype, device=points.device)
     gaps[0] = th.inf
     nearest = th.full((n,), th.inf, dtype=points.dtype, device=points.device)
-    # Every pick is computed without a host sync; the early stop is applied once at the end, since the picks
-    # after the first gap below min_distance only repeat covered points.
+    # Every pick is computed without a host sync (the last pick indexes as a 1-element tensor: a 0-d index would
+    # be read to the host); the early stop is applied once at the end, since the picks after the first gap
+    # below min_distance only repeat covered points.
     for t in range(1, k):
-        nearest = th.minimum(nearest, th.linalg.vector_norm(points - points[picks[t - 1]], dim=-1))
+        nearest = th.minimum(nearest, th.linalg.vector_norm(points - points[picks[t - 1 : t]], dim=-1))
         gaps[t], picks[t] = nearest.max(dim=0)
     n_kept = int((gaps >= min_distance).cumprod(0).sum())
     return picks[:n_kept]

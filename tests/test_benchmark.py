@@ -107,10 +107,10 @@ def test_missing_preset_is_named(tmp_path: Path) -> None:
         find_config("gcmr", tmp_path)
 
 
-def test_speed_report(tmp_path: Path) -> None:
+def test_speed_report(tmp_path: Path, capsys) -> None:
     report_path = tmp_path / "speed.json"
     args = ["speed", "--env", ENV_ID, "--configs", "hiro", "--steps", "60", "--warmup-steps", "40", "--repeats", "1"]
-    assert main([*args, "--threads", "1", "--json", str(report_path)]) == 0
+    assert main([*args, "--threads", "1", "--count-launches", "--json", str(report_path)]) == 0
     report = json.loads(report_path.read_text())
     assert report["skipped"] == {}
     assert {run["config"] for run in report["runs"]} == {"td3", "hiro"}  # td3 is always the baseline
@@ -129,6 +129,15 @@ def test_speed_report(tmp_path: Path) -> None:
     assert configs["hiro"]["ms_per_step"]["high_update"] > 0 and configs["hiro"]["ms_per_step"]["correction"] > 0
     assert configs["td3"]["ms_per_step"]["high_update"] == 0
     assert report["summary"]["matmul_flops_per_s"] > 1e8
+    # --count-launches: launches and host syncs per env step, charged to the same sections as the time.
+    hiro, td3 = configs["hiro"]["dispatch"], configs["td3"]["dispatch"]
+    assert hiro["steps"] == 60 and hiro["launches_per_step"]["correction"] > 0
+    assert "correction" not in td3["launches_per_step"]
+    assert td3["syncs_per_step"]["low_update"] >= 1  # SB3's TD3 reads its losses to the host at each update
+    assert hiro["launch_floor_ms"] == pytest.approx(1000 * hiro["launches_per_step_total"] * hiro["op_overhead_s"])
+    assert configs["hiro"]["calls"]["env"] == 2 * 60  # step_async + step_wait of the timed steps, not the counted ones
+    table = capsys.readouterr().out
+    assert "launch" in table.splitlines()[0] and "host cost of one launch" in table
 
 
 def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:

@@ -3,6 +3,7 @@
 import pytest
 import torch as th
 
+from sb3_hrl.benchmark.dispatch import DispatchCounter
 from sb3_hrl.dynamics import DynamicsEnsemble
 
 
@@ -78,3 +79,19 @@ def test_bad_settings_are_clear_errors() -> None:
         DynamicsEnsemble(3, 2, n_members=0)
     with pytest.raises(ValueError, match="at least 2 transitions"):
         DynamicsEnsemble(3, 2).fit(th.zeros(1, 3), th.zeros(1, 2), th.zeros(1, 3), th.Generator())
+
+
+def test_is_trained_is_answered_on_the_host() -> None:
+    """is_trained is asked at every update: it must not read the n_fits buffer (a GPU sync), except once after a load."""
+    g = th.Generator().manual_seed(0)
+    model = DynamicsEnsemble(3, 2, hidden_size=8, max_epochs=1)
+    model.fit(*linear_system(200, g), g)
+    fresh = DynamicsEnsemble(3, 2, hidden_size=8, max_epochs=1)
+    counter = DispatchCounter()
+    with counter:
+        assert model.is_trained and not fresh.is_trained
+    assert dict(counter.syncs) == {}
+    fresh.load_state_dict(model.state_dict())
+    with counter:
+        assert fresh.is_trained and fresh.is_trained
+    assert dict(counter.syncs) == {"all": 1}

@@ -5,6 +5,7 @@ import time
 import torch as th
 from torch import nn
 
+from sb3_hrl.benchmark.dispatch import DispatchCounter
 from sb3_hrl.landmarks import (
     LandmarkGraph,
     NoveltyQueue,
@@ -189,3 +190,12 @@ def test_timing_build_and_select() -> None:
         th.set_num_threads(n_threads)
     assert chosen.shape == (batch, 2)
     print(f"\nbuild (L={n_landmarks}): {build_ms:.1f} ms, select (B={batch}): {select_ms:.1f} ms, 1 thread")
+
+
+def test_fps_reads_the_host_once() -> None:
+    """The picks stay on the device; only the final count of kept landmarks is read (one sync on a GPU)."""
+    points = th.rand(200, 2, generator=th.Generator().manual_seed(0))
+    counter = DispatchCounter()
+    with counter:
+        idx = farthest_point_sampling(points, 20)
+    assert len(idx) == 20 and dict(counter.syncs) == {"all": 1}

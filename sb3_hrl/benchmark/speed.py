@@ -38,6 +38,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
 from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides
+from sb3_hrl.benchmark.dispatch import DispatchCounter, op_overhead
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, matmul_rate, td3_step_flops
 from sb3_hrl.relabel import MODEL_CORRECTIONS
 
@@ -89,6 +90,10 @@ class SectionTimer:
     def reset(self) -> None:
         self.seconds.clear()
         self.calls.clear()
+
+    def current(self) -> str:
+        """The innermost open section (``"other"`` outside every section)."""
+        return self._stack[-1][0] if self._stack else "other"
 
     def _now(self) -> float:
         if self._synchronize is not None:
@@ -261,6 +266,7 @@ class RunSpec:
     n_envs: int = 1
     vec_env: str = "dummy"
     overrides: dict[str, Any] = field(default_factory=dict)
+    count_launches: bool = False
 
 
 def measure(run: RunSpec) -> dict[str, Any]:
@@ -297,6 +303,8 @@ def measure(run: RunSpec) -> dict[str, Any]:
     elapsed = time.perf_counter() - start
     seconds = dict(timer.seconds)
     seconds["other"] = elapsed - sum(seconds.values())
+    calls = dict(timer.calls)
+    dispatch = count_dispatch(model, timer, run.steps, device) if run.count_launches else None
     env.close()
     return {
         "config": run.config.name,
@@ -304,7 +312,8 @@ def measure(run: RunSpec) -> dict[str, Any]:
         "seconds": elapsed,
         "steps_per_s": run.steps / elapsed,
         "sections_s": seconds,
-        "calls": dict(timer.calls),
+        "calls": calls,
+        "dispatch": dispatch,
         "features_at_start": features,
         "peak_rss_mb": peak_rss_mb(),
         "rss_before_model_mb": rss_before,
@@ -318,6 +327,20 @@ def measure(run: RunSpec) -> dict[str, Any]:
         "gradient_steps": model.gradient_steps,
         "reduced_precision": reduced_precision(model),
         "timed": timed_paths,
+    }
+
+
+def count_dispatch(model: Any, timer: SectionTimer, steps: int, device: th.device) -> dict[str, Any]:
+    """Launches and host syncs per env step by section over ``steps`` more (untimed) steps, and the host cost of
+    one launch on ``device`` (see ``sb3_hrl.benchmark.dispatch``)."""
+    counter = DispatchCounter(timer.current)
+    with counter:
+        model.learn(steps, reset_num_timesteps=False)
+    return {
+        "steps": steps,
+        "launches_per_step": {section: n / steps for section, n in counter.launches.items()},
+        "syncs_per_step": {section: n / steps for section, n in counter.syncs.items()},
+        "op_overhead_s": op_overhead(device),
     }
 
 
@@ -405,10 +428,26 @@ def summarise(runs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
             },
             "features_at_start": [run["features_at_start"] for run in repeats],
             "calls": repeats[-1]["calls"],
+            "dispatch": dispatch_summary(repeats),
             "reduced_precision": repeats[-1].get("reduced_precision", []),
             "repeats": len(repeats),
         }
     return {"matmul_flops_per_s": rate, "configs": summary}
+
+
+def dispatch_summary(repeats: list[dict[str, Any]]) -> dict[str, Any] | None:
+    """Totals and the launch floor (launches x host cost per launch) of the first counted repeat, if any."""
+    counted = [run["dispatch"] for run in repeats if run.get("dispatch")]
+    if not counted:
+        return None
+    dispatch = counted[0]
+    launches = sum(dispatch["launches_per_step"].values())
+    return {
+        **dispatch,
+        "launches_per_step_total": launches,
+        "syncs_per_step_total": sum(dispatch["syncs_per_step"].values()),
+        "launch_floor_ms": 1000 * launches * dispatch["op_overhead_s"],
+    }
 
 
 def format_table(report: dict[str, Any]) -> str:
@@ -431,12 +470,18 @@ def format_table(report: dict[str, Any]) -> str:
     columns = [(title, get) for title, get in columns if any(get(s) > 0.0005 for s in configs.values())]
     header = f"{'config':<10} {'steps/s':>8} {'xTD3':>6} {'ms/step':>8} " + " ".join(f"{t:>7}" for t, _ in columns)
     header += f" {'floor':>7} {'xfloor':>6} {'RSS MiB':>7}"
+    counted = any(s["dispatch"] for s in configs.values())
+    if counted:
+        header += f" {'launch':>7} {'syncs':>6} {'lfloor':>7}"
     lines = [header]
     for name, s in configs.items():
         ratio = "-" if s["step_time_vs_td3"] is None else f"{s['step_time_vs_td3']:.2f}"
         row = f"{name:<10} {s['steps_per_s']:>8.1f} {ratio:>6} {s['step_ms']:>8.2f} "
         row += " ".join(f"{get(s):>7.2f}" for _, get in columns)
         row += f" {s['floor']['floor_ms']:>7.2f} {s['floor']['measured_over_floor']:>6.1f} {s['peak_rss_mb']:>7.0f}"
+        if counted and s["dispatch"]:
+            d = s["dispatch"]
+            row += f" {d['launches_per_step_total']:>7.0f} {d['syncs_per_step_total']:>6.1f} {d['launch_floor_ms']:>7.2f}"
         lines.append(row)
     settings = report["settings"]
     rate = report["summary"]["matmul_flops_per_s"] / 1e9
@@ -450,6 +495,13 @@ def format_table(report: dict[str, Any]) -> str:
         "(ms/step - dynamics) / floor. RSS: peak resident memory of the run's process, the "
         f"~{statistics.median(c['rss_before_model_mb'] for c in configs.values()):.0f} MiB of the imports included.",
     ]
+    if counted:
+        overhead = next(s["dispatch"]["op_overhead_s"] for s in configs.values() if s["dispatch"])
+        notes.append(
+            "launch, syncs: kernel launches and host syncs per env step, counted over as many more steps in the first "
+            f"repeat; lfloor: launches x {1e6 * overhead:.1f} us, the host cost of one launch measured on the device "
+            "(the step's floor where batches are too small to fill it, as on a GPU)."
+        )
     for name, s in configs.items():
         full = s["floor"]["dynamics_training_full_data_ms"]
         if full > 0:
@@ -508,6 +560,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="Override a constructor argument of every configuration that takes it (value read as YAML), e.g. "
         "--set gradient_steps=-1 for one gradient step per collected env step with --n-envs.",
     )
+    parser.add_argument(
+        "--count-launches",
+        action="store_true",
+        help="After the first repeat's timed steps, count kernel launches and host syncs per env step by section "
+        "over as many more steps (slower: every tensor operation is intercepted).",
+    )
     parser.add_argument("--json", type=Path, default=None, help="Also write the full report (every run) to this file.")
 
 
@@ -536,7 +594,7 @@ def main(args: argparse.Namespace) -> int:
         for config in list(configs):
             spec = RunSpec(
                 config, args.env, args.steps, args.warmup_steps, repeat, args.threads, args.device,
-                args.n_envs, args.vec_env, overrides,
+                args.n_envs, args.vec_env, overrides, args.count_launches and repeat == 0,
             )  # fmt: skip
             try:
                 run = run_isolated(measure, spec)
