@@ -9,6 +9,7 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from goal_envs import PlaneGoalEnv
 from sb3_hrl import HierarchicalState, HierarchicalTD3
+from sb3_hrl.benchmark.dispatch import DispatchCounter
 
 SMALL = dict(policy_kwargs=dict(net_arch=[32, 32]), batch_size=16, high_batch_size=16, subgoal_freq=5, seed=0)
 
@@ -348,6 +349,22 @@ def test_skip_mode_skips_non_finite_updates_and_keeps_training() -> None:
     assert model._n_skipped_updates > 0 and model.logger.name_to_value["train/skipped_updates"] == model._n_skipped_updates
     assert all(th.isfinite(p).all() for p in model.policy.parameters())
     assert np.isfinite(model.logger.name_to_value["train/low_critic_loss"])  # the low level's reward is intrinsic
+
+
+def test_a_critic_step_reads_its_loss_once_and_skips_a_non_finite_penalty_once() -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), learning_starts=20, on_non_finite="skip", **SMALL)
+    model.learn(30)
+    batch = model.replay_buffer.low.sample(8, model._generator)
+    _, target = model._low_targets(batch)
+    inputs, low = model._low_inputs(batch), model.policy.low
+    counter = DispatchCounter()
+    with counter:
+        model._critic_step(low, inputs, batch.action, target, "low_critic_loss")
+    assert dict(counter.syncs) == {"all": 1}  # the non-finite guard's one read; no second read of the same loss
+    weights = [p.clone() for p in low.critic.parameters()]
+    value = model._critic_step(low, inputs, batch.action, target, "low_critic_loss", extra=th.tensor(float("nan")))
+    assert np.isfinite(value) and model._n_skipped_updates == 1
+    assert all(th.equal(a, b) for a, b in zip(weights, low.critic.parameters()))
 
 
 class _BrokenDynamics:

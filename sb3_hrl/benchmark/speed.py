@@ -9,7 +9,9 @@ A run first trains ``warmup_steps`` steps with every start step (``learning_star
 ``dynamics_start_step``, ``gcmr_start_step``) moved to half of it, so that each feature (landmark graph,
 dynamics model, gradient penalty, planning) is on, then times ``steps`` more steps. The time split wraps the
 model's own bound methods and the VecEnv; the algorithm is not modified. Sections are exclusive: a refresh of
-the landmark graph inside a callback counts as landmark refresh, not as callback time.
+the landmark graph inside a callback counts as landmark refresh, not as callback time. With ``--count-launches``
+the first repeat trains as many steps again, untimed, counting kernel launches and host syncs per section
+(``sb3_hrl.benchmark.dispatch``).
 """
 
 from __future__ import annotations
@@ -496,11 +498,11 @@ def format_table(report: dict[str, Any]) -> str:
         f"~{statistics.median(c['rss_before_model_mb'] for c in configs.values()):.0f} MiB of the imports included.",
     ]
     if counted:
-        overhead = next(s["dispatch"]["op_overhead_s"] for s in configs.values() if s["dispatch"])
+        overhead = statistics.median(s["dispatch"]["op_overhead_s"] for s in configs.values() if s["dispatch"])
         notes.append(
             "launch, syncs: kernel launches and host syncs per env step, counted over as many more steps in the first "
-            f"repeat; lfloor: launches x {1e6 * overhead:.1f} us, the host cost of one launch measured on the device "
-            "(the step's floor where batches are too small to fill it, as on a GPU)."
+            "repeat; lfloor: launches x the host cost of one launch measured on the device in the run (median "
+            f"{1e6 * overhead:.1f} us), the step's floor where batches are too small to fill the device, as on a GPU."
         )
     for name, s in configs.items():
         full = s["floor"]["dynamics_training_full_data_ms"]

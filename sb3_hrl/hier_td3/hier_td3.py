@@ -732,7 +732,7 @@ class HierarchicalTD3(TD3):
         td_loss = sum(loss_fn(q.squeeze(1), target) for q in level.critic(inputs, actions))
         value = self._checked(name, td_loss)
         loss = td_loss if extra is None else td_loss + extra
-        if not (np.isfinite(value) and np.isfinite(self._checked(f"{name} with its penalty", loss))):
+        if not np.isfinite(value) or (extra is not None and not np.isfinite(self._checked(f"{name} with its penalty", loss))):
             return value
         level.critic_optimizer.zero_grad()
         loss.backward()
@@ -804,7 +804,8 @@ class HierarchicalTD3(TD3):
             ).float()
             bound = gradient_bound(lipschitz, self._dims[2], self.gamma, self.gradient_penalty_bound_scale)
             penalty = gradient_penalty(self.policy.low.critic, inputs.repeat(k, 1), actions, bound).float()
-        stats.setdefault("gradient_penalty", []).append(self._checked("gradient_penalty", penalty))
+        # Recorded only: the critic step checks the loss with the penalty before it applies it (one skip, one count).
+        stats.setdefault("gradient_penalty", []).append(float(penalty))
         stats.setdefault("reward_lipschitz_bound", []).append(float(lipschitz))
         return penalty
 
