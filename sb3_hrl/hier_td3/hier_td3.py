@@ -805,7 +805,7 @@ class HierarchicalTD3(TD3):
             bound = gradient_bound(lipschitz, self._dims[2], self.gamma, self.gradient_penalty_bound_scale)
             penalty = gradient_penalty(self.policy.low.critic, inputs.repeat(k, 1), actions, bound).float()
         # Recorded only: the critic step checks the loss with the penalty before it applies it (one skip, one count).
-        stats.setdefault("gradient_penalty", []).append(float(penalty))
+        stats.setdefault("gradient_penalty", []).append(penalty.item())
         stats.setdefault("reward_lipschitz_bound", []).append(float(lipschitz))
         return penalty
 
