@@ -21,7 +21,6 @@ launches x overhead is the launch floor of a step, the counterpart of the FLOP f
 
 from __future__ import annotations
 
-import time
 from collections import defaultdict
 from collections.abc import Callable
 from typing import Any
@@ -29,6 +28,8 @@ from typing import Any
 import torch as th
 from torch.optim.optimizer import register_optimizer_step_post_hook, register_optimizer_step_pre_hook
 from torch.utils._python_dispatch import TorchDispatchMode
+
+from sb3_hrl.benchmark.flops import seconds_per_call
 
 aten = th.ops.aten
 HOST_SYNCS = frozenset(
@@ -100,20 +101,4 @@ def op_overhead(device: th.device | str = "cpu", min_seconds: float = 0.2) -> fl
     device = th.device(device)
     x = th.ones(128, device=device)
     out = th.empty_like(x)
-
-    def sync() -> None:
-        if device.type == "cuda":
-            th.cuda.synchronize(device)
-
-    for _ in range(100):
-        th.add(x, x, out=out)
-    sync()
-    calls, start = 0, time.perf_counter()
-    while True:
-        for _ in range(1000):
-            th.add(x, x, out=out)
-        calls += 1000
-        sync()
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_seconds:
-            return elapsed / calls
+    return seconds_per_call(lambda: th.add(x, x, out=out), device, min_seconds, 1000)

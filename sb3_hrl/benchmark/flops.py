@@ -23,7 +23,7 @@ launch overheads, memory traffic and the env's physics are what a measured step 
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import torch as th
@@ -196,6 +196,28 @@ def hierarchical_step_flops(
     return flops
 
 
+def seconds_per_call(call: Callable[[], Any], device: th.device, min_seconds: float, calls_per_round: int) -> float:
+    """Mean wall time of ``call()`` over rounds of ``calls_per_round`` calls for at least ``min_seconds``, after a
+    warm-up round; on CUDA each round ends with a synchronize, so the device's work is counted."""
+
+    def sync() -> None:
+        if device.type == "cuda":
+            th.cuda.synchronize(device)
+
+    for _ in range(calls_per_round):
+        call()
+    sync()
+    calls, start = 0, time.perf_counter()
+    while True:
+        for _ in range(calls_per_round):
+            call()
+        calls += calls_per_round
+        sync()
+        elapsed = time.perf_counter() - start
+        if elapsed >= min_seconds:
+            return elapsed / calls
+
+
 def matmul_rate(
     rows: int = 2048, inner: int = 300, cols: int = 300, device: th.device | str = "cpu", min_seconds: float = 0.3
 ) -> float:
@@ -208,20 +230,4 @@ def matmul_rate(
     a = th.full((rows, inner), 0.5, device=device)
     b = th.full((inner, cols), 0.5, device=device)
     out = th.empty((rows, cols), device=device)
-
-    def sync() -> None:
-        if device.type == "cuda":
-            th.cuda.synchronize(device)
-
-    for _ in range(3):
-        th.mm(a, b, out=out)
-    sync()
-    calls, start = 0, time.perf_counter()
-    while True:
-        for _ in range(10):
-            th.mm(a, b, out=out)
-        calls += 10
-        sync()
-        elapsed = time.perf_counter() - start
-        if elapsed >= min_seconds:
-            return calls * 2 * rows * inner * cols / elapsed
+    return 2 * rows * inner * cols / seconds_per_call(lambda: th.mm(a, b, out=out), device, min_seconds, 10)
