@@ -4,7 +4,9 @@ On a GPU the paper's networks (300 wide, batches of 128) are launch-bound: each 
 host a few microseconds to dispatch, while the kernel itself finishes in less, so a step takes about
 (operations x host cost per operation) however fast the card is. A host sync (``.item()``, ``float(t)``, a
 boolean-mask index) also stops the host from queueing ahead, and no CUDA graph can hold one. Both are
-properties of the code, not of the device, so they are counted here with a dispatch mode on any device:
+properties of the code, not of the device, so they are counted here on any device with a
+``TorchDispatchMode``, the hook torch's own ``FlopCounterMode`` is built on (it sees the backward's
+operations too, where a ``TorchFunctionMode`` would not):
 
 - a **launch** is an ``aten`` operation that is neither a view (``t``, ``view``, ``detach``, ``slice``, ...)
   nor an allocation without a fill; on CUDA each launches at least one kernel. torch's CPU optimizers loop
