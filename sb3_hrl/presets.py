@@ -96,7 +96,20 @@ PRESETS: dict[str, str] = {
     "aclg": "aclg",
     "gcmr": "gcmr",
     "aclg_gcmr": "aclg_gcmr",
+    "aclg_gcmr_bf16": "aclg_gcmr",
     "hier_td3": "aclg_gcmr",
+}
+
+# How a preset runs its method, where that is not the method's default: settings of the arithmetic, not of
+# what is computed. Applied over every task's block.
+BF16 = {"gcmr_precision": "bfloat16", "landmark_precision": "bfloat16"}
+RUN_SETTINGS: dict[str, tuple[str, Mapping[str, Any]]] = {
+    "aclg_gcmr_bf16": (
+        "Runs the landmark graph's values and GCMR's extra terms (relabel candidates, gradient penalty, planning)\n"
+        "in bfloat16 under torch autocast: 1.5-2x faster where matmuls have bf16 units (CPUs with AMX, recent\n"
+        "GPUs); the TD losses and the optimiser steps stay float32.",
+        BF16,
+    ),
 }
 
 
@@ -124,7 +137,8 @@ def block(task: Task, method_name: str) -> dict[str, Any]:
 
 def preset(name: str) -> dict[str, dict[str, Any]]:
     """Every task's block of the preset ``name`` (a key of :data:`PRESETS`), keyed by env id."""
-    return {env_id: block(task, PRESETS[name]) for env_id, task in TASKS.items()}
+    settings = RUN_SETTINGS[name][1] if name in RUN_SETTINGS else {}
+    return {env_id: {**block(task, PRESETS[name]), **settings} for env_id, task in TASKS.items()}
 
 
 def _scalar(value: Any) -> str:
@@ -150,6 +164,8 @@ def header(name: str) -> str:
     """The comment at the top of ``name``.yml: what it selects, how to use it and that it is generated."""
     method_name = PRESETS[name]
     lines = METHODS[method_name].description.splitlines()
+    if name in RUN_SETTINGS:
+        lines += RUN_SETTINGS[name][0].splitlines()
     if name == "hier_td3":
         default = "The default configuration of `python -m rl_zoo3.train --algo hier_td3`"
         lines = [f"{default}, the same as {method_name}.yml:", *lines]

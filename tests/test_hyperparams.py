@@ -22,6 +22,7 @@ EXPECTED = {
     "aclg": dict(landmark_loss="aclg", correction="hiro", rollout_planning_coef=0.0),
     "gcmr": dict(adjacency_coef=0.0, landmark_loss=None, **GCMR_ON),
     "aclg_gcmr": dict(landmark_loss="aclg", **GCMR_ON),
+    "aclg_gcmr_bf16": dict(landmark_loss="aclg", gcmr_precision="bfloat16", landmark_precision="bfloat16", **GCMR_ON),
     "hier_td3": dict(landmark_loss="aclg", **GCMR_ON),
 }
 
@@ -118,3 +119,11 @@ def test_maze_values_of_the_earlier_presets_are_kept() -> None:
 
 def test_default_configuration_is_aclg_gcmr() -> None:
     assert load("hier_td3") == load("aclg_gcmr")
+
+
+def test_bf16_preset_changes_only_the_precision() -> None:
+    """aclg_gcmr_bf16 is aclg_gcmr, value for value, with the two precisions set: the same method, faster arithmetic."""
+    fast, plain = load("aclg_gcmr_bf16"), load("aclg_gcmr")
+    for env_id in TASKS:
+        assert {k: v for k, v in fast[env_id].items() if not k.endswith("_precision")} == plain[env_id]
+        assert (fast[env_id]["gcmr_precision"], fast[env_id]["landmark_precision"]) == ("bfloat16", "bfloat16")
