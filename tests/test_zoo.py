@@ -354,7 +354,7 @@ def test_a_bad_value_in_a_zoo_config_names_the_key(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["hiro", "hrac", "higl", "aclg", "gcmr", "aclg_gcmr"])
+@pytest.mark.parametrize("preset", ["hiro", "hrac", "higl", "aclg", "gcmr", "aclg_gcmr", "aclg_gcmr_bf16"])
 def test_each_preset_trains_through_the_zoo_with_its_features_on(preset: str, tmp_path: Path) -> None:
     """Every preset of hyperparams/ through ``-conf``, with start steps moved early so that its adjacency network,
     landmark graph, dynamics model and GCMR terms all train within a short run (small networks for speed)."""
@@ -373,9 +373,9 @@ def test_each_preset_trains_through_the_zoo_with_its_features_on(preset: str, tm
     assert "evaluation env uses the fixed evaluation goal" in stdout
     assert (tmp_path / "logs" / "hier_td3" / f"{ENV_ID}_1" / f"{ENV_ID}.zip").is_file()
     logged = {line.strip("| ").split()[0] for line in stdout.splitlines() if line.startswith("|    ")}
-    if preset in ("gcmr", "aclg_gcmr"):
+    if preset in ("gcmr", "aclg_gcmr", "aclg_gcmr_bf16"):
         assert {"osrp_loss", "gradient_penalty", "dynamics_holdout_mse", "relabel_shift"} <= logged
-    if preset in ("higl", "aclg", "aclg_gcmr"):
+    if preset in ("higl", "aclg", "aclg_gcmr", "aclg_gcmr_bf16"):
         assert {"landmark_loss", "adjacency_network_loss"} <= logged
 
 
