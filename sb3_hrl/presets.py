@@ -94,6 +94,7 @@ PRESETS: dict[str, str] = {
     "hrac": "hrac",
     "higl": "higl",
     "aclg": "aclg",
+    "aclg_bf16": "aclg",
     "gcmr": "gcmr",
     "aclg_gcmr": "aclg_gcmr",
     "aclg_gcmr_bf16": "aclg_gcmr",
@@ -104,6 +105,12 @@ PRESETS: dict[str, str] = {
 # what is computed. Applied over every task's block.
 BF16 = {"gcmr_precision": "bfloat16", "landmark_precision": "bfloat16"}
 RUN_SETTINGS: dict[str, tuple[str, Mapping[str, Any]]] = {
+    "aclg_bf16": (
+        "Runs the landmark graph's low-level values (graph edges and landmark selection) in bfloat16 under torch\n"
+        "autocast: about 2x faster landmark work where matmuls have bf16 units (CPUs with AMX or AVX512-BF16,\n"
+        "recent GPUs); the graph's pruning, shortest paths and every loss stay float32.",
+        {"landmark_precision": "bfloat16"},
+    ),
     "aclg_gcmr_bf16": (
         "Runs the landmark graph's values and GCMR's extra terms (relabel candidates, gradient penalty, planning)\n"
         "in bfloat16 under torch autocast: 1.5-2x faster where matmuls have bf16 units (CPUs with AMX, recent\n"

@@ -20,6 +20,7 @@ EXPECTED = {
     "hrac": dict(adjacency_coef=20.0, adjacency_factor=1.0, landmark_loss=None, correction="hiro"),
     "higl": dict(adjacency_coef=0.0, landmark_loss="higl", landmark_coef=20.0, correction="hiro"),
     "aclg": dict(landmark_loss="aclg", correction="hiro", rollout_planning_coef=0.0),
+    "aclg_bf16": dict(landmark_loss="aclg", correction="hiro", landmark_precision="bfloat16"),
     "gcmr": dict(adjacency_coef=0.0, landmark_loss=None, **GCMR_ON),
     "aclg_gcmr": dict(landmark_loss="aclg", **GCMR_ON),
     "aclg_gcmr_bf16": dict(landmark_loss="aclg", gcmr_precision="bfloat16", landmark_precision="bfloat16", **GCMR_ON),
@@ -121,9 +122,13 @@ def test_default_configuration_is_aclg_gcmr() -> None:
     assert load("hier_td3") == load("aclg_gcmr")
 
 
-def test_bf16_preset_changes_only_the_precision() -> None:
-    """aclg_gcmr_bf16 is aclg_gcmr, value for value, with the two precisions set: the same method, faster arithmetic."""
-    fast, plain = load("aclg_gcmr_bf16"), load("aclg_gcmr")
+@pytest.mark.parametrize(("name", "precisions"), [("aclg_bf16", 1), ("aclg_gcmr_bf16", 2)])
+def test_bf16_preset_changes_only_the_precision(name: str, precisions: int) -> None:
+    """A bf16 preset is its method's preset, value for value, with its precisions set: the same method, faster
+    arithmetic."""
+    fast, plain = load(name), load(PRESETS[name])
     for env_id in TASKS:
-        assert {k: v for k, v in fast[env_id].items() if not k.endswith("_precision")} == plain[env_id]
-        assert (fast[env_id]["gcmr_precision"], fast[env_id]["landmark_precision"]) == ("bfloat16", "bfloat16")
+        changed = {k: v for k, v in fast[env_id].items() if fast[env_id][k] != plain[env_id].get(k)}
+        assert changed == dict.fromkeys(changed, "bfloat16") and len(changed) == precisions
+        assert all(key.endswith("_precision") for key in changed)
+        assert {k: v for k, v in fast[env_id].items() if k not in changed} == plain[env_id]
