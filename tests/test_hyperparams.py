@@ -128,7 +128,7 @@ def test_bf16_preset_changes_only_the_precision(name: str, precisions: int) -> N
     arithmetic."""
     fast, plain = load(name), load(PRESETS[name])
     for env_id in TASKS:
-        changed = {k: v for k, v in fast[env_id].items() if fast[env_id][k] != plain[env_id].get(k)}
+        changed = {k: v for k, v in fast[env_id].items() if v != plain[env_id].get(k)}
         assert changed == dict.fromkeys(changed, "bfloat16") and len(changed) == precisions
         assert all(key.endswith("_precision") for key in changed)
         assert {k: v for k, v in fast[env_id].items() if k not in changed} == plain[env_id]
