@@ -135,7 +135,9 @@ def model_env(model: HierarchicalTD3, env_id: str) -> gym.Env:
 
     :raises ValueError: When the model's observation space is not the env's, with or without the clock feature.
     """
-    env = gym.make(env_id, evaluate=True)  # importing sb3_hrl registered the ids
+    # Importing sb3_hrl registered the ids. No passive checker: TimeFeatureWrapper widens a Dict space in place,
+    # so the checker below it would compare the inner observation with the widened space and warn.
+    env = gym.make(env_id, evaluate=True, disable_env_checker=True)
     if env.observation_space != model.observation_space:
         # The zoo presets add sb3-contrib's clock feature to the observation.
         env = TimeFeatureWrapper(env)

@@ -1,3 +1,4 @@
+import warnings
 from pathlib import Path
 
 import gymnasium as gym
@@ -107,7 +108,11 @@ def test_empty_graph_is_a_clear_error(
 def test_a_model_trained_with_the_zoo_clock_feature_is_drawn(tmp_path: Path) -> None:
     model = HierarchicalTD3("MultiInputPolicy", TimeFeatureWrapper(gym.make("PointMazeU-v0")), **TINY).learn(400)
     assert_png(plot_landmarks(model, "PointMazeU-v0", tmp_path / "clock.png"))
-    assert_png(plot_rollout(model, "PointMazeU-v0", tmp_path / "clock_rollout.png"))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert_png(plot_rollout(model, "PointMazeU-v0", tmp_path / "clock_rollout.png"))
+    # The widened clock space must not make gymnasium's checker call the rollout's observations invalid.
+    assert not [w for w in caught if "observation space" in str(w.message)]
 
 
 def labelled(fig: Figure, prefix: str) -> list:
