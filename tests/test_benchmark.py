@@ -361,6 +361,7 @@ def test_learn_resumes_an_interrupted_run(hiro_run, tmp_path: Path, monkeypatch,
         return 0
 
     monkeypatch.setattr(learn, "_run_zoo", fake_zoo)
+    monkeypatch.setenv("SB3_HRL_FLUSH_DENORMAL", "1")  # the resumed segment runs with it, the first did not
     args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "1", "--steps", "4000", "--eval-freq", "1000"]
     args += ["--eval-episodes", "1", "--out", str(tmp_path)]
     assert main(args) == 0
@@ -377,6 +378,7 @@ def test_learn_resumes_an_interrupted_run(hiro_run, tmp_path: Path, monkeypatch,
     checkpoint = f"hier_td3/{ENV_ID}_1/rl_model_2000_steps.zip"
     assert [(resumed["step"], resumed["checkpoint"]) for resumed in meta["resumed"]] == [(2000, checkpoint)]
     assert "-i" in shlex.split(meta["resumed"][0]["zoo_command"])
+    assert meta["flush_denormal"] is False and meta["resumed"][0]["flush_denormal"] is True
     # only the newest checkpoint is kept
     left = sorted(p.relative_to(hiro_run.log_dir).as_posix() for p in hiro_run.log_dir.rglob("rl_model_*"))
     newest = f"hier_td3/{ENV_ID}_2/rl_model_"

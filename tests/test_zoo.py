@@ -119,6 +119,30 @@ def test_broken_sb3_hrl_leaves_zoo_usable(tmp_path: Path) -> None:
     assert result.stderr.count("simulated breakage") == 1
 
 
+@pytest.mark.parametrize("value", ["1", "0"])
+def test_flush_denormal_env_reaches_every_torch_thread(tmp_path: Path, value: str) -> None:
+    """``SB3_HRL_FLUSH_DENORMAL=1`` zeroes denormal results on the main thread and on the intra-op threads."""
+    script = """
+        import json, torch, rl_zoo3.utils
+        torch.set_num_threads(2)
+        tiny = torch.full((1 << 17,), 1e-20).mul(1e-19)  # 1e-39: denormal; long enough to be split over threads
+        print(json.dumps({"zeros": int((tiny == 0).sum()), "n": tiny.numel(), "algos": "hier_td3" in rl_zoo3.utils.ALGOS}))
+    """
+    result = run_json(tmp_path, script, env={**os.environ, "SB3_HRL_FLUSH_DENORMAL": value})
+    assert result["algos"]
+    assert result["zeros"] == (result["n"] if value == "1" else 0)
+
+
+def test_bad_flush_denormal_value_is_named(tmp_path: Path) -> None:
+    env = {**os.environ, "SB3_HRL_FLUSH_DENORMAL": "yes"}
+    result = subprocess.run(
+        [sys.executable, "-c", "import rl_zoo3.utils; print('hier_td3' in rl_zoo3.utils.ALGOS)"],
+        cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert result.returncode == 0 and result.stdout.strip() == "True", result.stderr
+    assert "SB3_HRL_FLUSH_DENORMAL='yes': use 1" in result.stderr
+
+
 def test_hier_td3_reads_the_shipped_config(tmp_path: Path) -> None:
     result = run_json(
         tmp_path,

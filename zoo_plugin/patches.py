@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import os
 import re
 import warnings
 from collections.abc import Callable, Mapping
@@ -24,6 +25,8 @@ ALGO_NAME = "hier_td3"
 # The project's tuned hyperparameters; setup.py maps the repository's hyperparams/ here.
 HIER_TD3_CONFIG = Path(__file__).with_name("hyperparams") / f"{ALGO_NAME}.yml"
 _MARK = "_sb3_hrl_patched"
+FLUSH_DENORMAL_ENV = "SB3_HRL_FLUSH_DENORMAL"
+"""Set to 1 to run the whole zoo process with CPU flush-to-zero (see :func:`flush_denormal_if_requested`)."""
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -91,10 +94,29 @@ def patch_create_test_env(utils: ModuleType) -> None:
         utils.create_test_env = _with_evaluation_goal(utils.create_test_env)  # type: ignore[attr-defined]
 
 
+def flush_denormal_if_requested() -> None:
+    """With ``SB3_HRL_FLUSH_DENORMAL=1``, treat denormal floats as zero on the CPU for the whole process.
+
+    GCMR's dynamics ensemble drifts into denormal arithmetic (saturated SiLU units), which made its refits
+    about 10x slower on CPU. The mode is per thread and torch's intra-op threads copy it only when they
+    start, so it is set here, at ``rl_zoo3.utils`` import, before any torch computation. Opt-in, as it is
+    process-wide: it changes only values below 1.2e-38.
+    """
+    value = os.environ.get(FLUSH_DENORMAL_ENV, "")
+    if value not in ("", "0", "1"):
+        raise ValueError(f"{FLUSH_DENORMAL_ENV}={value!r}: use 1 to flush denormals to zero, or 0 / unset to keep them.")
+    if value == "1":
+        import torch
+
+        if not torch.set_flush_denormal(True):
+            warnings.warn(f"{FLUSH_DENORMAL_ENV}=1 has no effect: this CPU cannot flush denormals (it needs SSE3).", stacklevel=2)
+
+
 def patch_utils(utils: ModuleType) -> None:
     """Runs before ``rl_zoo3/__init__`` re-exports ``ALGOS`` and ``create_test_env``, so both see the patch."""
     register_algo(utils)
     patch_create_test_env(utils)
+    flush_denormal_if_requested()
 
 
 def patch_hyperparams_opt(hyperparams_opt: ModuleType) -> None:

@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 
 from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config
+from zoo_plugin.patches import FLUSH_DENORMAL_ENV
 
 DEFAULT_CONFIGS = ("hiro", "aclg", "aclg_gcmr", "td3_her")
 CSV_COLUMNS = ("steps", "success_rate", "mean_reward", "std_reward", "wall_time_s")
@@ -409,6 +410,8 @@ def train(
                 "resumed_from": None if resume is None else str(resume.model.relative_to(run.log_dir)),
                 "start_step": 0 if resume is None else resume.step,
                 "zoo_command": shlex.join(command),
+                # The zoo inherits this environment; the flag changes the CPU's arithmetic (zoo_plugin.patches).
+                "flush_denormal": os.environ.get(FLUSH_DENORMAL_ENV) == "1",
                 "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             }
         )
@@ -436,9 +439,13 @@ def train(
         "eval_episodes": schedule.eval_episodes,
         "config_file": str(run.config.path.resolve()),
         "zoo_command": chain[0]["zoo_command"],
+        "flush_denormal": chain[0].get("flush_denormal", False),  # segments recorded before the flag lack it
         # Each resume: the step it continued from, the checkpoint (under zoo_logs/<run>/) and the zoo command.
         "resumed": [
-            {"step": s["start_step"], "checkpoint": s["resumed_from"], "zoo_command": s["zoo_command"]}
+            {
+                "step": s["start_step"], "checkpoint": s["resumed_from"], "zoo_command": s["zoo_command"],
+                "flush_denormal": s.get("flush_denormal", False),
+            }
             for s in chain[1:]
         ],
         "benchmark_command": benchmark_command,
