@@ -194,6 +194,22 @@ def test_ant_never_terminates() -> None:
     env.close()
 
 
+def test_ant_stays_upright_under_random_actions() -> None:
+    """The reference's ant (torque 30, 0.1 s per step): gymnasium's gear 150 flips it within an episode."""
+    env = gym.make("AntMazeU-v0")
+    assert env.unwrapped._robot.dt == pytest.approx(0.1)
+    assert np.all(env.unwrapped.model.actuator_gear[:, 0] == 30.0)
+    env.action_space.seed(0)
+    env.reset(seed=0)
+    up = []
+    for _ in range(500):
+        obs, *_ = env.step(env.action_space.sample())
+        w, x, y, z = obs["observation"][1:5]  # torso orientation; the body z axis points down when this is < 0
+        up.append(1.0 - 2.0 * (x**2 + y**2))
+    env.close()
+    assert min(up) > 0.0
+
+
 def test_point_crosses_maze() -> None:
     """A scripted point reaches the evaluation goal around the U within one episode, but not through the wall."""
     env = gym.make("PointMazeU-v0", evaluate=True)

@@ -27,12 +27,17 @@ class _Robot:
     :param build: Builds the simulator from the path of the model with walls.
     :param wall_height: Height of the walls (gymnasium-robotics: 0.5 x its native cell size of 1 or 4).
     :param marker_radius: Radius of the goal marker.
+    :param timestep: Simulator timestep to write into the model; ``None`` keeps the model's.
+    :param motor_gear: Gear to write into every motor of the model (the torque at full action); ``None`` keeps
+        the model's.
     """
 
     model: Path
     build: Callable[[str, str | None], MujocoEnv]
     wall_height: float
     marker_radius: float
+    timestep: float | None = None
+    motor_gear: float | None = None
 
 
 _ROBOTS = {
@@ -53,18 +58,29 @@ _ROBOTS = {
         ),
         wall_height=2.0,
         marker_radius=0.8,
+        # The HIRO-lineage ant (rllab's model: ctrlrange +-30 at gear 1, timestep 0.02, 5 frames = 0.1 s per
+        # step). gymnasium's gear 150 gives 5x the torque: under uniform random actions its ant ends upside
+        # down in every 500-step episode (75% of the steps), and a maze episode does not end when it flips.
+        timestep=0.02,
+        motor_gear=30.0,
     ),
 }
 
 
-def _add_walls(spec: MazeSpec, robot: _Robot) -> Callable[[ET.Element], None]:
-    """An edit that adds the maze's walls and the goal marker.
+def _edit_model(spec: MazeSpec, robot: _Robot) -> Callable[[ET.Element], None]:
+    """An edit that sets the robot's timestep and motor gear and adds the maze's walls and the goal marker.
 
     Wall geoms are named ``block_{row}_{column}`` (one per wall cell) and ``wall_{k}`` (the extra walls), in the
     order of ``MazeSpec.walls()``; their size and placement follow gymnasium-robotics' maze builder.
     """
 
     def edit(root: ET.Element) -> None:
+        if robot.timestep is not None:
+            option = root.find("option")
+            (ET.SubElement(root, "option") if option is None else option).set("timestep", f"{robot.timestep}")
+        if robot.motor_gear is not None:
+            for motor in root.iter("motor"):
+                motor.set("gear", f"{robot.motor_gear}")
         worldbody = root.find("worldbody")
         cells = [(i, j) for i, row in enumerate(spec.maze_map) for j, cell in enumerate(row) if cell == WALL]
         names = [f"block_{i}_{j}" for i, j in cells] + [f"wall_{k}" for k in range(len(spec.extra_walls))]
@@ -134,7 +150,7 @@ class GoalMazeEnv(GoalTaskEnv[MazeSpec]):
             raise ValueError(f"random_action_prob must lie in [0, 1], got {self.random_action_prob}")
         robot = _ROBOTS[self.task.robot]
         self._robot = build_from_edited_model(
-            robot.model, _add_walls(self.task, robot), lambda path: robot.build(path, render_mode)
+            robot.model, _edit_model(self.task, robot), lambda path: robot.build(path, render_mode)
         )
         self._target_site = self._robot.model.site("target").id
         self._walls = self.task.walls()

@@ -92,7 +92,8 @@ class MazeSpec(GoalSpec):
     of ``maze_map`` is centred at ``((j - origin_cell[1]) * scale, (i - origin_cell[0]) * scale)``, so y grows
     with ``i``. Achieved and desired goals are the robot's x, y.
 
-    :param robot: ``"point"`` (gymnasium-robotics' force-driven ball) or ``"ant"`` (gymnasium's Ant).
+    :param robot: ``"point"`` (gymnasium-robotics' force-driven ball) or ``"ant"`` (gymnasium's Ant model with the
+        reference's torque and timestep).
     :param maze_map: Rows of the grid by increasing y: ``WALL`` (1), ``FREE`` (0), or ``START`` (2, a free
         cell that a random start may pick).
     :param scale: Side length of one grid cell.
