@@ -1,11 +1,11 @@
-"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,soak} ...`` (``--help`` on each)."""
+"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,soak,explore} ...`` (``--help`` on each)."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
 
-from sb3_hrl.benchmark import learn, soak, speed
+from sb3_hrl.benchmark import explore, learn, soak, speed
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -15,6 +15,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("speed", speed, "env steps/s, time split and arithmetic floor of each configuration, against SB3's TD3"),
         ("learn", learn, "success-rate curves of RL-Zoo3 runs: one CSV per (configuration, seed), a mean +- std PNG"),
         ("soak", soak, "one long run: memory, speed, the size of every growable structure and weight health over time"),
+        ("explore", explore, "from a run's replay buffer: how well its low level reaches subgoals, how far it got in the maze"),
     ):
         sub = commands.add_parser(
             name, help=summary, description=module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -1,0 +1,230 @@
+"""``python -m sb3_hrl.benchmark explore``: how well a run's low level reaches its subgoals and how far the run got
+through the maze, read from a saved checkpoint and its replay buffer.
+
+A run whose evaluations stay at 0 may still be learning: the low level may be getting closer to its subgoals and the
+ant may be getting further along the maze. Both are in the replay buffer, block by block of env steps:
+
+- ``segments``: full-length (c-step) high-level segments that ended in the block (shorter ones, cut by an
+  episode's end, are left out so that every segment had the same time).
+- ``asked``: median distance from the segment's first achieved goal to its subgoal's target.
+- ``left / asked``: median of the distance left to the target after the c steps over the distance asked
+  (1: no closer, 0: reached).
+- ``moved``: median distance between the segment's first and last achieved goals.
+- ``closest to goal``: the shortest distance through the maze (around the walls) from any achieved goal of the
+  block's low-level steps to the task's evaluation goal; the start's is printed above the table.
+
+Example, on a zoo checkpoint (``--save-replay-buffer`` writes the buffer beside the model)::
+
+    python -m sb3_hrl.benchmark explore --env AntMazeU-v0 \\
+        --model logs/hier_td3/AntMazeU-v0_1/rl_model_200000_steps.zip \\
+        --replay-buffer logs/hier_td3/AntMazeU-v0_1/rl_model_replay_buffer_200000_steps.pkl
+
+The low-level buffer is a ring: once it has wrapped, the table starts at the oldest step it still holds.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
+
+from sb3_hrl.buffers import HierarchicalReplayBuffer, TensorRing
+from sb3_hrl.envs.tasks import TASKS, MazeSpec
+from sb3_hrl.plot import maze_task
+
+GRID_STEPS_PER_CELL = 8
+"""Resolution of the maze-distance grid: a maze cell is split into this many steps per side."""
+
+MAX_MISSING_STEPS = 100
+"""How many fewer low-level rows than steps a model's own buffer may hold. SB3 runs the callbacks before it stores a
+step, so a checkpoint's buffer lacks the checkpoint's step, and a run resumed from it never stores that step: one
+row per resume."""
+
+NEIGHBOURS = tuple((di, dj) for di in (-1, 0, 1) for dj in (-1, 0, 1) if (di, dj) != (0, 0))
+
+
+@dataclass(frozen=True)
+class Block:
+    """The statistics of one block of env steps (see the module docstring for what each means)."""
+
+    start: int
+    end: int
+    segments: int
+    asked: float
+    left_over_asked: float
+    moved: float
+    closest_to_goal: float
+
+
+class MazeDistance:
+    """Shortest distance through a maze's free space to one target, on a grid of ``scale / GRID_STEPS_PER_CELL``.
+
+    A point gets the distance of the grid square it falls in: the shortest path of 8-neighbour moves between free
+    squares, at most 8.3% longer than the straight-line shortest path (4% from the U maze's start). A square inside a
+    wall's footprint (the robot's centre can graze a wall's edge) takes its nearest free neighbour's value plus the
+    move. Points off the map or deep inside a wall get ``inf``.
+
+    :param task: The maze.
+    :param target: The point distances are measured to.
+    """
+
+    def __init__(self, task: MazeSpec, target: tuple[float, float]) -> None:
+        self.step = task.scale / GRID_STEPS_PER_CELL
+        extent = task.extent()
+        self.origin = np.array([extent.x_min, extent.y_min])
+        columns = round((extent.x_max - extent.x_min) / self.step)
+        rows = round((extent.y_max - extent.y_min) / self.step)
+        centres = self.origin + self.step * (np.stack(np.meshgrid(np.arange(columns), np.arange(rows)), axis=-1) + 0.5)
+        free = ~np.any([wall.contains(centres) for wall in task.walls()], axis=0)
+        target_cell = self._cells(np.array([target]))[0]
+        if not (0 <= target_cell[0] < rows and 0 <= target_cell[1] < columns) or not free[tuple(target_cell)]:
+            raise ValueError(f"The target {target} is not in the maze's free space.")
+        distance = np.full((rows, columns), np.inf)
+        distance[tuple(target_cell)] = 0.0
+        while True:  # Bellman-Ford relaxation over the whole grid at once, until nothing shortens
+            relaxed = np.where(free, self._through_neighbours(distance), np.inf)
+            updated = np.minimum(distance, relaxed)
+            if np.array_equal(updated, distance):
+                break
+            distance = updated
+        self.grid = np.where(free, distance, self._through_neighbours(distance))
+
+    def _through_neighbours(self, distance: np.ndarray) -> np.ndarray:
+        """For every grid point, the shortest distance reached through one of its 8 neighbours."""
+        padded = np.pad(distance, 1, constant_values=np.inf)
+        rows, columns = distance.shape
+        shifted = [padded[1 + di : 1 + di + rows, 1 + dj : 1 + dj + columns] for di, dj in NEIGHBOURS]
+        moves = [self.step * np.hypot(di, dj) for di, dj in NEIGHBOURS]
+        return np.min([neighbour + move for neighbour, move in zip(shifted, moves)], axis=0)
+
+    def _cells(self, points: np.ndarray) -> np.ndarray:
+        """(row, column) of the grid square each point ``[n, 2]`` falls in."""
+        column_row = np.floor((points - self.origin) / self.step).astype(int)
+        return column_row[:, ::-1]
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Distances [n] of points [n, 2] to the target."""
+        cells = self._cells(points)
+        on_map = np.all((cells >= 0) & (cells < self.grid.shape), axis=1)
+        out = np.full(len(points), np.inf)
+        out[on_map] = self.grid[cells[on_map, 0], cells[on_map, 1]]
+        return out
+
+
+def _chronological(ring: TensorRing, field: str) -> np.ndarray:
+    """A ring field's rows from oldest to newest, as float64 numpy."""
+    data = ring.data[field][: len(ring)].double().numpy()
+    return np.roll(data, -ring.pos, axis=0) if ring.full else data
+
+
+def explore_blocks(
+    buffer: HierarchicalReplayBuffer,
+    num_timesteps: int,
+    relative_subgoals: bool,
+    maze_distance: MazeDistance,
+    block: int,
+) -> list[Block]:
+    """Per-block statistics of a run's replay buffer.
+
+    :param buffer: The run's buffers, saved at ``num_timesteps``.
+    :param num_timesteps: The model's step counter when the buffer was saved; one low-level row was written per
+        env step (less one per resume, see :data:`MAX_MISSING_STEPS`), so the newest row is step ``num_timesteps``.
+    :param relative_subgoals: Whether the run's subgoals are a change of achieved goal (the model's setting).
+    :param maze_distance: Distance through the maze to the evaluation goal.
+    :param block: Env steps per block.
+    :raises ValueError: When the buffer cannot be the model's (it holds more steps than the model took, or more
+        than :data:`MAX_MISSING_STEPS` fewer while it has not wrapped), or holds no full segment.
+    """
+    low, high, c = buffer.low.ring, buffer.high.ring, buffer.segment_len
+    missing = num_timesteps - len(low)
+    if missing < 0 or (not low.full and missing > MAX_MISSING_STEPS):
+        raise ValueError(
+            f"The replay buffer holds {len(low)} low-level steps but the model took {num_timesteps}: pass the buffer "
+            "saved with this model (a zoo checkpoint's rl_model_replay_buffer_<k>_steps.pkl for rl_model_<k>_steps.zip)."
+        )
+    low_steps = missing + 1 + np.arange(len(low))
+    closest = maze_distance(_chronological(low, "achieved_goal"))
+
+    # A segment's steps are its length; counting back from the newest step gives the step each segment ended at
+    # (to within the c steps of the segment in progress at the save, which the buffer does not hold yet).
+    length = _chronological(high, "length").astype(int)
+    segment_end = num_timesteps - np.cumsum(length[::-1])[::-1] + length
+    achieved = _chronological(high, "achieved_goals")
+    subgoal = _chronological(high, "subgoal")
+    target = achieved[:, 0] + subgoal if relative_subgoals else subgoal
+    asked = np.linalg.norm(target - achieved[:, 0], axis=1)
+    left = np.linalg.norm(target - achieved[:, c], axis=1)
+    moved = np.linalg.norm(achieved[:, c] - achieved[:, 0], axis=1)
+    full = (length == c) & (asked > 0)
+    if not full.any():
+        raise ValueError(f"The replay buffer holds no full {c}-step segment yet; save it later in the run.")
+
+    blocks = []
+    for start in range((int(low_steps[0]) - 1) // block * block, num_timesteps, block):
+        end = min(start + block, num_timesteps)
+        in_segments = full & (segment_end > start) & (segment_end <= end)
+        in_steps = (low_steps > start) & (low_steps <= end)
+        if not in_segments.any() or not in_steps.any():
+            continue
+        blocks.append(
+            Block(
+                start=start,
+                end=end,
+                segments=int(in_segments.sum()),
+                asked=float(np.median(asked[in_segments])),
+                left_over_asked=float(np.median(left[in_segments] / asked[in_segments])),
+                moved=float(np.median(moved[in_segments])),
+                closest_to_goal=float(closest[in_steps].min()),
+            )
+        )
+    return blocks
+
+
+def markdown_table(blocks: list[Block]) -> str:
+    """The blocks as a markdown table, one row per block."""
+    lines = [
+        "| steps | segments | asked | left / asked | moved | closest to goal |",
+        "|---|---|---|---|---|---|",
+    ]
+    for b in blocks:
+        steps = f"{b.start // 1000}k-{b.end // 1000}k" if b.start % 1000 == b.end % 1000 == 0 else f"{b.start}-{b.end}"
+        lines.append(
+            f"| {steps} | {b.segments} | {b.asked:.2f} | {b.left_over_asked:.2f} | "
+            f"{b.moved:.2f} | {b.closest_to_goal:.2f} |"
+        )
+    return "\n".join(lines)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, choices=sorted(TASKS), help="Maze task the run trained on.")
+    parser.add_argument("--model", type=Path, required=True, help="The run's model zip (settings and step counter).")
+    parser.add_argument("--replay-buffer", type=Path, required=True, help="The buffer saved with that model.")
+    parser.add_argument("--block", type=int, default=10_000, help="Env steps per table row (default: %(default)s).")
+
+
+def main(args: argparse.Namespace) -> int:
+    if args.block < 1:
+        raise SystemExit(f"--block must be >= 1, got {args.block}.")
+    try:
+        task = maze_task(args.env, "the table measures distances through a maze")
+        distance = MazeDistance(task, task.eval_goal)
+        data, _, _ = load_from_zip_file(args.model, device="cpu", print_system_info=False)
+        if data is None or "relative_subgoals" not in data:
+            raise ValueError(f"{args.model} is not a HierarchicalTD3 model (saved by HierarchicalTD3.save).")
+        buffer = load_from_pkl(args.replay_buffer)
+        if not isinstance(buffer, HierarchicalReplayBuffer):
+            raise ValueError(
+                f"{args.replay_buffer} holds a {type(buffer).__name__}, not a HierarchicalTD3 replay buffer (saved by "
+                "model.save_replay_buffer, or by the zoo's --save-replay-buffer)."
+            )
+        blocks = explore_blocks(buffer, data["num_timesteps"], data["relative_subgoals"], distance, args.block)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    start, which = (task.start, "start") if task.start is not None else (task.start_cells()[0], "first start cell")
+    from_start = distance(np.array([start]))[0]
+    print(f"{args.env}: the {which} {start} is {from_start:.2f} from the goal {task.eval_goal} through the maze.")
+    print(markdown_table(blocks))
+    return 0

@@ -1,0 +1,143 @@
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.save_util import save_to_pkl
+
+from sb3_hrl import HierarchicalTD3
+from sb3_hrl.benchmark.__main__ import main
+from sb3_hrl.benchmark.explore import MazeDistance, explore_blocks
+from sb3_hrl.buffers import HierarchicalReplayBuffer
+from sb3_hrl.envs.tasks import TASKS
+
+U_MAZE = TASKS["AntMazeU-v0"].env
+# The shortest way from the start (0, 0) to the goal (0, 8) bends round the inner wall's corners (6, 2) and (6, 6).
+AROUND_THE_WALL = 2 * math.hypot(6.0, 2.0) + 4.0
+
+
+def test_maze_distance_goes_round_the_walls() -> None:
+    distance = MazeDistance(U_MAZE, U_MAZE.eval_goal)
+    at_goal, at_start, beside_the_goal, inside_the_wall, off_the_map = distance(
+        np.array([[0.0, 8.0], [0.0, 0.0], [1.5, 8.0], [2.0, 4.0], [50.0, 0.0]])
+    )
+    assert at_goal == 0.0
+    # The straight line is 8; an 8-neighbour grid path is at most 8.3% longer than the shortest one.
+    assert AROUND_THE_WALL <= at_start <= 1.083 * AROUND_THE_WALL
+    assert 1.0 <= beside_the_goal <= 2.0
+    assert inside_the_wall == np.inf and off_the_map == np.inf
+
+
+def test_maze_distance_rejects_a_target_in_a_wall() -> None:
+    with pytest.raises(ValueError, match=r"\(2.0, 4.0\) is not in the maze's free space"):
+        MazeDistance(U_MAZE, (2.0, 4.0))
+
+
+def two_step_buffer(low_capacity: int = 100) -> HierarchicalReplayBuffer:
+    """Eight env steps of c = 2 along the x axis, four segments, each asking for +1 in x.
+
+    The ant moves 0.25 per step: each segment ends 0.5 on, half way to its target.
+    """
+    buffer = HierarchicalReplayBuffer(low_capacity, 10, 2, obs_dim=1, goal_dim=2, action_dim=1, device=th.device("cpu"))
+    xs = 0.25 * np.arange(9)
+    goals = np.stack([xs, np.zeros(9)], axis=1)
+    for step in range(8):  # one row at a time, as training adds them, so that a small ring wraps in order
+        buffer.low.add(
+            observation=np.zeros((1, 1)),
+            achieved_goal=goals[step : step + 1],
+            subgoal=np.zeros((1, 2)),
+            action=np.zeros((1, 1)),
+            next_observation=np.zeros((1, 1)),
+            next_achieved_goal=goals[step + 1 : step + 2],
+            terminal=np.zeros(1),
+        )
+    buffer.high.add(
+        observations=np.zeros((4, 3, 1)),
+        achieved_goals=np.stack([goals[2 * k : 2 * k + 3] for k in range(4)]),
+        actions=np.zeros((4, 2, 1)),
+        desired_goal=np.zeros((4, 2)),
+        subgoal=np.tile([1.0, 0.0], (4, 1)),
+        reward=np.zeros(4),
+        terminal=np.zeros(4),
+        length=np.full(4, 2),
+    )
+    return buffer
+
+
+class StraightLine:
+    """Distance to the point (4, 0) as the crow flies, standing in for a maze."""
+
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(points - np.array([4.0, 0.0]), axis=1)
+
+
+def test_blocks_measure_reach_movement_and_progress() -> None:
+    first, second = explore_blocks(two_step_buffer(), 8, True, StraightLine(), block=4)
+    assert (first.start, first.end, first.segments) == (0, 4, 2)
+    assert (second.start, second.end, second.segments) == (4, 8, 2)
+    for block in (first, second):
+        assert block.asked == pytest.approx(1.0)
+        assert block.left_over_asked == pytest.approx(0.5)
+        assert block.moved == pytest.approx(0.5)
+    # Steps 1-4 start at x = 0 ... 0.75; steps 5-8 at 1.0 ... 1.75.
+    assert first.closest_to_goal == pytest.approx(3.25)
+    assert second.closest_to_goal == pytest.approx(2.25)
+
+
+def test_absolute_subgoals_are_targets_themselves() -> None:
+    first, second = explore_blocks(two_step_buffer(), 8, False, StraightLine(), block=4)
+    # Target (1, 0): the first segment (0 -> 0.5) is asked 1 and left 0.5, the second (0.5 -> 1) asked 0.5, left 0.
+    assert first.asked == pytest.approx(0.75)
+    assert first.left_over_asked == pytest.approx(0.25)
+    # The third segment starts at the target (asked 0, left out) and the fourth (1.5 -> 2) is asked 0.5, left 1.
+    assert second.segments == 1
+    assert second.left_over_asked == pytest.approx(2.0)
+
+
+def test_a_wrapped_ring_starts_at_its_oldest_step() -> None:
+    (block,) = explore_blocks(two_step_buffer(low_capacity=3), 8, True, StraightLine(), block=4)
+    # The ring kept steps 6-8 (x = 1.25 ... 1.75).
+    assert (block.start, block.end) == (4, 8)
+    assert block.closest_to_goal == pytest.approx(2.25)
+
+
+@pytest.mark.parametrize("num_timesteps", [7, 200])
+def test_a_buffer_of_another_step_count_is_rejected(num_timesteps: int) -> None:
+    with pytest.raises(ValueError, match="holds 8 low-level steps but the model took"):
+        explore_blocks(two_step_buffer(), num_timesteps, True, StraightLine(), block=4)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("explore")
+    model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", learning_starts=50, buffer_size=500, seed=0)
+    model.learn(100)
+    model.save(folder / "model.zip")
+    model.save_replay_buffer(folder / "buffer.pkl")
+    return folder / "model.zip", folder / "buffer.pkl"
+
+
+def test_command_prints_a_table_per_block(trained: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    model, buffer = trained
+    argv = ["explore", "--env", "PointMazeU-v0", "--model", str(model), "--replay-buffer", str(buffer), "--block", "50"]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("PointMazeU-v0: the start (0.0, 0.0) is ")
+    assert lines[1] == "| steps | segments | asked | left / asked | moved | closest to goal |"
+    assert [line.split(" | ")[:2] for line in lines[3:]] == [["| 0-50", "5"], ["| 50-100", "5"]]
+
+
+def test_command_names_a_buffer_of_another_algorithm(trained: tuple[Path, Path], tmp_path: Path) -> None:
+    model, _ = trained
+    save_to_pkl(tmp_path / "other.pkl", {"not": "a buffer"})
+    argv = ["explore", "--env", "PointMazeU-v0", "--model", str(model), "--replay-buffer", str(tmp_path / "other.pkl")]
+    with pytest.raises(SystemExit, match="holds a dict, not a HierarchicalTD3 replay buffer"):
+        main(argv)
+
+
+def test_command_wants_a_maze(trained: tuple[Path, Path]) -> None:
+    model, buffer = trained
+    argv = ["explore", "--env", "Reacher3D-v0", "--model", str(model), "--replay-buffer", str(buffer)]
+    with pytest.raises(SystemExit, match="Reacher3D-v0 is not a maze task"):
+        main(argv)
