@@ -2,6 +2,6 @@
 arithmetic floor), ``python -m sb3_hrl.benchmark learn`` (success-rate curves from RL-Zoo3 runs), ``soak`` (one long
 run's memory and health) and ``explore`` (a run's reach and exploration, from its replay buffer).
 
-Both read the shipped presets (``hyperparams/<config>.yml``), so they measure exactly what
+``speed``, ``learn`` and ``soak`` read the shipped presets (``hyperparams/<config>.yml``), so they measure exactly what
 ``python -m rl_zoo3.train --algo hier_td3 -conf hyperparams/<config>.yml`` trains.
 """
