@@ -95,10 +95,10 @@ def test_absolute_subgoals_are_targets_themselves() -> None:
     assert second.left_over_asked == pytest.approx(2.0)
 
 
-def test_a_wrapped_ring_starts_at_its_oldest_step() -> None:
-    (block,) = explore_blocks(two_step_buffer(low_capacity=3), 8, True, StraightLine(), block=4)
-    # The ring kept steps 6-8 (x = 1.25 ... 1.75).
-    assert (block.start, block.end) == (4, 8)
+def test_a_wrapped_ring_starts_at_its_first_whole_block() -> None:
+    (block,) = explore_blocks(two_step_buffer(low_capacity=3), 8, True, StraightLine(), block=2)
+    # The ring kept steps 6-8 (x = 1.25 ... 1.75): the block of steps 5-6 is no longer whole.
+    assert (block.start, block.end, block.segments) == (6, 8, 1)
     assert block.closest_to_goal == pytest.approx(2.25)
 
 

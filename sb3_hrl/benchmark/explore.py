@@ -19,7 +19,7 @@ Example, on a zoo checkpoint (``--save-replay-buffer`` writes the buffer beside 
         --model logs/hier_td3/AntMazeU-v0_1/rl_model_200000_steps.zip \\
         --replay-buffer logs/hier_td3/AntMazeU-v0_1/rl_model_replay_buffer_200000_steps.pkl
 
-The low-level buffer is a ring: once it has wrapped, the table starts at the oldest step it still holds.
+The low-level buffer is a ring: once it has wrapped, the table starts at the first block it still holds whole.
 """
 
 from __future__ import annotations
@@ -163,7 +163,8 @@ def explore_blocks(
         raise ValueError(f"The replay buffer holds no full {c}-step segment yet; save it later in the run.")
 
     blocks = []
-    for start in range((int(low_steps[0]) - 1) // block * block, num_timesteps, block):
+    first_block = -(-(int(low_steps[0]) - 1) // block) * block  # the first block whose steps the ring still holds all of
+    for start in range(first_block, num_timesteps, block):
         end = min(start + block, num_timesteps)
         in_segments = full & (segment_end > start) & (segment_end <= end)
         in_steps = (low_steps > start) & (low_steps <= end)
