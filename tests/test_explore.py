@@ -102,6 +102,12 @@ def test_a_wrapped_ring_starts_at_its_first_whole_block() -> None:
     assert block.closest_to_goal == pytest.approx(2.25)
 
 
+def test_steps_lost_to_resumes_keep_the_first_block() -> None:
+    # One step fewer stored than taken, as after a resume: the table still starts at step 0.
+    blocks = explore_blocks(two_step_buffer(), 9, True, StraightLine(), block=4)
+    assert [(block.start, block.end) for block in blocks] == [(0, 4), (4, 8), (8, 9)]
+
+
 @pytest.mark.parametrize("num_timesteps", [7, 200])
 def test_a_buffer_of_another_step_count_is_rejected(num_timesteps: int) -> None:
     with pytest.raises(ValueError, match="holds 8 low-level steps but the model took"):

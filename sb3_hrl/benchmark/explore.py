@@ -163,7 +163,9 @@ def explore_blocks(
         raise ValueError(f"The replay buffer holds no full {c}-step segment yet; save it later in the run.")
 
     blocks = []
-    first_block = -(-(int(low_steps[0]) - 1) // block) * block  # the first block whose steps the ring still holds all of
+    # A wrapped ring starts at the first block it holds whole; an unwrapped one at 0 (it lacks only resumed steps).
+    oldest = int(low_steps[0]) - 1 if low.full else 0
+    first_block = -(-oldest // block) * block
     for start in range(first_block, num_timesteps, block):
         end = min(start + block, num_timesteps)
         in_segments = full & (segment_end > start) & (segment_end <= end)
