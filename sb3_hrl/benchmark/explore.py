@@ -116,8 +116,7 @@ class MazeDistance:
 
 def _chronological(ring: TensorRing, field: str) -> np.ndarray:
     """A ring field's rows from oldest to newest, as float64 numpy."""
-    data = ring.data[field][: len(ring)].double().numpy()
-    return np.roll(data, -ring.pos, axis=0) if ring.full else data
+    return ring.data[field][ring.latest_indices(len(ring)).flip(0)].double().numpy()
 
 
 def explore_blocks(
