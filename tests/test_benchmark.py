@@ -209,18 +209,19 @@ def write_run(out: Path, config: str, seed: int, steps: list[int], success: list
     (out / f"{name}.json").write_text(json.dumps({"eval_freq": eval_freq, "eval_episodes": 1}))
 
 
-def test_learn_skips_finished_runs_and_plots_every_configuration_of_the_folder(tmp_path: Path, capsys) -> None:
+def test_learn_skips_finished_runs_and_plots_every_finished_run_of_the_folder(tmp_path: Path, capsys) -> None:
     for seed, success in enumerate(([0.0, 0.5], [0.0, 1.0])):
         write_run(tmp_path, "hiro", seed, [1000, 2000], success)
     write_run(tmp_path, "td3_her", 0, [1000, 2000], [0.0, 0.0])  # from an earlier call
-    write_run(tmp_path, "aclg", 0, [1000], [0.0])  # unfinished: not drawn
+    write_run(tmp_path, "aclg", 0, [1000], [0.0])  # finished for an earlier, shorter --steps: drawn to its length
+    write_run(tmp_path, "hrac", 0, [500, 1000, 1500, 2000], [0.0] * 4, eval_freq=500)  # another protocol: left out
     (tmp_path / f"{ENV_ID}_my_preset_seed0.csv").write_text("")  # no such preset: left out
     args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "2", "--steps", "2000", "--eval-freq", "1000"]
     assert main([*args, "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
     assert not (tmp_path / "zoo_logs").exists()  # nothing was trained
     png = tmp_path / f"{ENV_ID}_success_rate.png"
     assert png.stat().st_size > 0
-    assert f"plot: {png} (hiro, td3_her)" in capsys.readouterr().out
+    assert f"plot: {png} (hiro, aclg, td3_her)" in capsys.readouterr().out
 
 
 def test_evaluation_rows_from_zoo_logs(tmp_path: Path) -> None:

@@ -168,15 +168,24 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return {column: np.array([float(row[column]) for row in rows]) for column in CSV_COLUMNS}
 
 
-def is_complete(run: Run, schedule: Schedule) -> bool:
-    """Whether the run's CSV reaches the final evaluation under the same evaluation protocol."""
+def finished_steps(run: Run, schedule: Schedule) -> np.ndarray | None:
+    """The evaluation steps of the run's CSV, ``None`` where it has none under the schedule's evaluation protocol.
+
+    A CSV is written only when a call's training is done, so it holds a run finished for that call's ``--steps``.
+    """
     if not (run.csv_path.is_file() and run.meta_path.is_file()):
-        return False
+        return None
     meta = json.loads(run.meta_path.read_text())
     if (meta["eval_freq"], meta["eval_episodes"]) != (schedule.eval_freq, schedule.eval_episodes):
-        return False
+        return None
     steps = read_csv(run.csv_path)["steps"]
-    return len(steps) > 0 and steps[-1] >= schedule.last_eval
+    return steps if len(steps) > 0 else None
+
+
+def is_complete(run: Run, schedule: Schedule) -> bool:
+    """Whether the run's CSV reaches the final evaluation under the same evaluation protocol."""
+    steps = finished_steps(run, schedule)
+    return steps is not None and steps[-1] >= schedule.last_eval
 
 
 def _monitor_episodes(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -484,9 +493,13 @@ def configs_with_results(env_id: str, out: Path, presets: Path | None) -> list[C
 
 
 def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> tuple[Path | None, list[str]]:
-    """Mean +- std success rate over the complete seeds of each configuration, to ``<out>/<env>_success_rate.png``.
+    """Mean +- std success rate over the finished seeds of each configuration, to ``<out>/<env>_success_rate.png``.
 
-    :return: The PNG's path (``None`` when no configuration has a complete run) and the configurations drawn.
+    Each curve is cut at the schedule's steps, and a configuration's seeds at the shortest of them, so a run
+    finished for a smaller ``--steps`` (a baseline stopped at 200k beside a method taken to 500k) is drawn to its
+    own length rather than left out.
+
+    :return: The PNG's path (``None`` when no configuration has a finished run) and the configurations drawn.
     """
     from matplotlib.figure import Figure
 
@@ -497,7 +510,7 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> t
         curves = []
         for csv_path in sorted(out.glob(f"{env_id}_{config.name}_seed*.csv")):
             seed = int(csv_path.stem.rsplit("_seed", 1)[1])
-            if is_complete(Run(config, env_id, seed, out), schedule):
+            if finished_steps(Run(config, env_id, seed, out), schedule) is not None:
                 data = read_csv(csv_path)
                 keep = data["steps"] <= schedule.steps
                 curves.append((data["steps"][keep], data["success_rate"][keep]))
