@@ -168,8 +168,8 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return {column: np.array([float(row[column]) for row in rows]) for column in CSV_COLUMNS}
 
 
-def finished_steps(run: Run, schedule: Schedule) -> np.ndarray | None:
-    """The evaluation steps of the run's CSV, ``None`` where it has none under the schedule's evaluation protocol.
+def finished_curve(run: Run, schedule: Schedule) -> dict[str, np.ndarray] | None:
+    """The run's CSV (see :func:`read_csv`), ``None`` where it has no rows under the schedule's evaluation protocol.
 
     A CSV is written only when a call's training is done, so it holds a run finished for that call's ``--steps``.
     """
@@ -178,14 +178,14 @@ def finished_steps(run: Run, schedule: Schedule) -> np.ndarray | None:
     meta = json.loads(run.meta_path.read_text())
     if (meta["eval_freq"], meta["eval_episodes"]) != (schedule.eval_freq, schedule.eval_episodes):
         return None
-    steps = read_csv(run.csv_path)["steps"]
-    return steps if len(steps) > 0 else None
+    curve = read_csv(run.csv_path)
+    return curve if len(curve["steps"]) > 0 else None
 
 
 def is_complete(run: Run, schedule: Schedule) -> bool:
     """Whether the run's CSV reaches the final evaluation under the same evaluation protocol."""
-    steps = finished_steps(run, schedule)
-    return steps is not None and steps[-1] >= schedule.last_eval
+    curve = finished_curve(run, schedule)
+    return curve is not None and curve["steps"][-1] >= schedule.last_eval
 
 
 def _monitor_episodes(path: Path) -> tuple[np.ndarray, np.ndarray]:
@@ -510,8 +510,8 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> t
         curves = []
         for csv_path in sorted(out.glob(f"{env_id}_{config.name}_seed*.csv")):
             seed = int(csv_path.stem.rsplit("_seed", 1)[1])
-            if finished_steps(Run(config, env_id, seed, out), schedule) is not None:
-                data = read_csv(csv_path)
+            data = finished_curve(Run(config, env_id, seed, out), schedule)
+            if data is not None:
                 keep = data["steps"] <= schedule.steps
                 curves.append((data["steps"][keep], data["success_rate"][keep]))
         if not curves:
