@@ -4,7 +4,7 @@ import pytest
 import torch as th
 
 from sb3_hrl.benchmark.dispatch import DispatchCounter
-from sb3_hrl.dynamics import DynamicsEnsemble
+from sb3_hrl.dynamics import DynamicsEnsemble, holdout_slots
 
 
 def linear_system(n: int, generator: th.Generator) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -20,13 +20,12 @@ def test_ensemble_fits_a_linear_system() -> None:
     state, action, delta = linear_system(3000, g)
     model = DynamicsEnsemble(3, 2, hidden_size=64, learning_rate=3e-3, batch_size=256, max_epochs=40)
     result = model.fit(state, action, delta, g)
-    assert model.is_trained and result.epochs >= 5
+    assert model.is_trained and result.updates > 0
     test_state, test_action, test_delta = linear_system(500, g)
-    members = model.n_members
-    mean, _ = model(test_state.expand(members, -1, -1), test_action.expand(members, -1, -1))
+    mean = model.mean_delta(test_state, test_action)
     mse = ((mean - test_delta) ** 2).mean()
     assert mse < 0.02 * test_delta.pow(2).mean(), mse
-    assert result.holdout_mse < 0.02 * delta.pow(2).mean()
+    assert result.holdout_mse < 0.02  # in units of the targets' variance (normalised targets)
 
 
 def test_scaler_is_fit_on_the_inputs() -> None:
@@ -77,7 +76,11 @@ def test_bad_settings_are_clear_errors() -> None:
         DynamicsEnsemble(3, 2, holdout_fraction=1.0)
     with pytest.raises(ValueError, match="n_members"):
         DynamicsEnsemble(3, 2, n_members=0)
-    with pytest.raises(ValueError, match="at least 2 transitions"):
+    with pytest.raises(ValueError, match="stop_metric"):
+        DynamicsEnsemble(3, 2, stop_metric="loss")
+    with pytest.raises(ValueError, match="max_updates"):
+        DynamicsEnsemble(3, 2, max_updates=0)
+    with pytest.raises(ValueError, match="at least one training and one held-out transition"):
         DynamicsEnsemble(3, 2).fit(th.zeros(1, 3), th.zeros(1, 2), th.zeros(1, 3), th.Generator())
 
 
@@ -95,3 +98,90 @@ def test_is_trained_is_answered_on_the_host() -> None:
     with counter:
         assert fresh.is_trained and fresh.is_trained
     assert dict(counter.syncs) == {"all": 1}
+
+
+def noisy_linear_system(n: int, generator: th.Generator, noise: float = 0.3) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    state, action, delta = linear_system(n, generator)
+    return state, action, delta + noise * th.randn(delta.shape, generator=generator)
+
+
+def test_health_is_calibrated_after_a_fit_and_reads_a_saturated_variance() -> None:
+    g = th.Generator().manual_seed(3)
+    model = DynamicsEnsemble(3, 2, hidden_size=32, batch_size=128, max_epochs=30)
+    fit = model.fit(*noisy_linear_system(2000, g), g)
+    assert 0.7 < fit.health.calibration < 1.4 and fit.health.logvar_at_bound == 0.0
+    assert fit.health.weight_norm > 0 and fit.n_holdout == 400 and fit.n_samples == 1600
+    with th.no_grad():
+        model.layers[-1].bias[:, :, 3:] = 1e3  # every raw log-variance far past the soft cap
+    saturated = model.health(*noisy_linear_system(500, g))
+    assert saturated.logvar_at_bound == 1.0 and saturated.calibration < fit.health.calibration
+
+
+def test_nll_stop_rolls_each_member_back_to_its_best_check() -> None:
+    """On 60 noisy rows a wide model overfits within a few epochs: the held-out NLL turns up. The NLL stop keeps each
+    member's best weights; the MSE stop, trained as long, ends overconfident."""
+    data = noisy_linear_system(60, th.Generator().manual_seed(4), noise=0.5)
+    kwargs = dict(hidden_size=128, batch_size=16, max_epochs=60, patience=60, learning_rate=1e-2, weight_decay=0.0)
+    fits = {}
+    for metric in ("nll", "mse"):
+        g = th.Generator().manual_seed(5)
+        model = DynamicsEnsemble(3, 2, stop_metric=metric, **kwargs)
+        fits[metric] = model.fit(*data, g)
+    assert fits["nll"].epochs == fits["mse"].epochs == 60
+    assert fits["nll"].health.nll < fits["mse"].health.nll - 1.0
+    assert fits["mse"].health.calibration > 2 * fits["nll"].health.calibration
+
+
+def test_held_out_rows_are_never_trained_on() -> None:
+    """With the same generator and no rollback, changing the held-out targets leaves the trained weights unchanged."""
+    state, action, delta = linear_system(300, th.Generator().manual_seed(6))
+    holdout = holdout_slots(th.arange(300), 0.2)
+    weights = []
+    for shift in (0.0, 100.0):
+        g = th.Generator().manual_seed(7)
+        th.manual_seed(0)  # the same initial weights
+        model = DynamicsEnsemble(3, 2, hidden_size=8, max_epochs=3, patience=10, stop_metric="mse")
+        model.fit(state, action, delta + shift * holdout[:, None], g, holdout=holdout)
+        weights.append([p.detach().clone() for p in model.parameters()])
+    assert all(th.equal(a, b) for a, b in zip(*weights))
+
+
+def test_holdout_slots_are_a_fixed_share_of_the_slots() -> None:
+    slots = th.arange(20_000)
+    mask = holdout_slots(slots, 0.2)
+    assert 0.19 < mask.float().mean() < 0.21
+    order = th.randperm(20_000, generator=th.Generator().manual_seed(8))
+    assert th.equal(holdout_slots(order, 0.2), mask[order])
+    assert not mask[:5].all() and mask[:50].any()  # spread over the buffer, not a block
+
+
+def test_max_updates_bounds_a_round() -> None:
+    g = th.Generator().manual_seed(9)
+    model = DynamicsEnsemble(3, 2, hidden_size=8, batch_size=32, max_updates=7, patience=50)
+    fit = model.fit(*linear_system(400, g), g)
+    assert fit.updates == 7 and fit.epochs == 1
+
+
+def test_weight_decay_pulls_the_weights_toward_zero() -> None:
+    g = th.Generator().manual_seed(10)
+    state, action, delta = linear_system(64, g)
+    rows = th.arange(64).expand(5, 64)
+    grads = []
+    for decay in (0.0, 0.1):
+        th.manual_seed(0)  # the same initial weights
+        model = DynamicsEnsemble(3, 2, hidden_size=8, weight_decay=decay)
+        model.loss(state[rows], action[rows], delta[rows]).backward()
+        grads.append((model.layers[1].weight.grad.clone(), model.layers[1].weight.detach()))
+    (plain, weight), (decayed, _) = grads
+    assert th.allclose(decayed - plain, 0.1 * weight, atol=1e-6)
+
+
+def test_targets_are_scaled_and_predictions_come_back_in_state_units() -> None:
+    g = th.Generator().manual_seed(11)
+    state, action, delta = linear_system(1000, g)
+    delta = 50.0 * delta + 7.0
+    model = DynamicsEnsemble(3, 2, hidden_size=32, max_epochs=30)
+    model.fit(state, action, delta, g)
+    assert th.allclose(model.target_std, delta.std(0), rtol=0.1)
+    error = (model.mean_delta(state, action).mean(0) - delta).abs().mean()
+    assert error < 0.1 * delta.std(0).mean()

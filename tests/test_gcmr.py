@@ -6,7 +6,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import KVWriter, Logger
 
 from goal_envs import PlaneGoalEnv
-from sb3_hrl import DynamicsTrainingCallback, HierarchicalTD3
+from sb3_hrl import DynamicsTrainingCallback, HierarchicalTD3, gcmr
 
 GCMR = dict(
     policy_kwargs=dict(net_arch=[16, 16]),
@@ -91,7 +91,8 @@ def test_save_and_load_keep_the_ensemble_and_its_scaler(tmp_path) -> None:
 def test_segment_target_pairs_the_first_action_with_the_whole_segment_change() -> None:
     model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "dynamics_kwargs": {"target": "segment"}})
     model.learn(60)
-    state, action, delta = model.dynamics_training_data()
+    rows = gcmr.training_rows(model.replay_buffer, model._dynamics_data, 0.2, model._generator)
+    state, action, delta = rows.state, rows.action, rows.delta
     high = model.replay_buffer.high
     assert state.shape[0] == len(high)
     batch = high.batch(th.arange(len(high)))
@@ -105,7 +106,8 @@ def test_one_step_target_uses_the_latest_and_random_rows_past_max_samples() -> N
         "MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "dynamics_kwargs": {"max_samples": 30, "recent_samples": 10}}
     )
     model.learn(60)
-    state, action, delta = model.dynamics_training_data()
+    rows = gcmr.training_rows(model.replay_buffer, model._dynamics_data, 0.2, model._generator)
+    state, action, delta = rows.state, rows.action, rows.delta
     assert state.shape == (40, 3) and action.shape == (40, 2)
     low = model.replay_buffer.low.ring.data
     assert th.equal(action[:10], low["action"][59 - th.arange(10)])

@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from sb3_hrl.gcmr import HEALTH_COLUMNS
 from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config
 from zoo_plugin.patches import FLUSH_DENORMAL_ENV
 
@@ -83,6 +84,11 @@ class Run:
     @property
     def csv_path(self) -> Path:
         return self.out / f"{self.name}.csv"
+
+    @property
+    def dynamics_csv_path(self) -> Path:
+        """The model health per dynamics training round, for configurations with a dynamics model."""
+        return self.out / f"{self.name}_dynamics.csv"
 
     @property
     def meta_path(self) -> Path:
@@ -227,6 +233,17 @@ def evaluation_rows(save_path: Path, start_step: int = 0) -> list[dict[str, floa
             }
         )
     return rows
+
+
+def dynamics_history(folder: Path, env_id: str) -> list[dict[str, float]]:
+    """The model-health record (one row per dynamics training round, ``sb3_hrl.gcmr.HEALTH_COLUMNS``) of the model
+    that a zoo folder ended with: its final zip, else its newest checkpoint; empty for a model without one."""
+    checkpoints = sorted(folder.glob("rl_model_*_steps.zip"), key=lambda path: int(_CHECKPOINT.match(path.name)["step"]))
+    for path in [folder / f"{env_id}.zip", *reversed(checkpoints)]:
+        if path.is_file():
+            with zipfile.ZipFile(path) as archive:
+                return list(json.loads(archive.read("data")).get("dynamics_history", []))
+    return []
 
 
 def write_atomically(path: Path, text: str) -> None:
@@ -465,6 +482,10 @@ def train(
     }
     write_atomically(run.meta_path, json.dumps(meta, indent=2) + "\n")
     write_atomically(run.csv_path, "\n".join(lines) + "\n")
+    history = [row for row in dynamics_history(run.zoo_folder(last), run.env_id) if row["step"] <= schedule.steps]
+    if history:
+        health = [",".join(HEALTH_COLUMNS)] + [",".join(f"{row[column]:.6g}" for column in HEALTH_COLUMNS) for row in history]
+        write_atomically(run.dynamics_csv_path, "\n".join(health) + "\n")
     if run.resumable:
         prune_checkpoints(run, record)
     return None
@@ -480,9 +501,16 @@ def train_or_report(
         return f"{type(exc).__name__}: {exc}"
 
 
+def result_csvs(env_id: str, out: Path) -> list[tuple[str, int]]:
+    """(configuration name, seed) of every run's success CSV ``<env>_<config>_seed<s>.csv`` in ``out``."""
+    pattern = re.compile(rf"{re.escape(env_id)}_(?P<config>.+)_seed(?P<seed>\d+)\.csv")
+    matches = (pattern.fullmatch(path.name) for path in out.glob(f"{env_id}_*_seed*.csv"))
+    return [(match["config"], int(match["seed"])) for match in matches if match]
+
+
 def configs_with_results(env_id: str, out: Path, presets: Path | None) -> list[Config]:
     """The configurations that have a run's CSV for ``env_id`` in ``out`` (names of unknown presets are left out)."""
-    names = sorted({path.stem.rsplit("_seed", 1)[0].removeprefix(f"{env_id}_") for path in out.glob(f"{env_id}_*_seed*.csv")})
+    names = sorted({name for name, _ in result_csvs(env_id, out)})
     found = []
     for name in names:
         try:
@@ -508,8 +536,7 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> t
     drawn = []
     for config in configs:
         curves = []
-        for csv_path in sorted(out.glob(f"{env_id}_{config.name}_seed*.csv")):
-            seed = int(csv_path.stem.rsplit("_seed", 1)[1])
+        for seed in sorted(seed for name, seed in result_csvs(env_id, out) if name == config.name):
             data = finished_curve(Run(config, env_id, seed, out), schedule)
             if data is not None:
                 keep = data["steps"] <= schedule.steps

@@ -28,7 +28,9 @@ from torch.nn import functional as F
 from sb3_hrl.adjacency import AdjacencyMemory, AdjacencyNetwork, fit_adjacency
 from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, SegmentRecorder, StepBatch
 from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
+from sb3_hrl import gcmr
 from sb3_hrl.dynamics import DynamicsEnsemble
+from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_MODEL_KWARGS, DYNAMICS_TARGETS
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
@@ -48,10 +50,6 @@ SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 CRITIC_LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
-DYNAMICS_MODEL_KWARGS = ("n_members", "hidden_size", "learning_rate", "batch_size", "max_epochs", "holdout_fraction", "eval_every", "patience")
-DYNAMICS_DATA_DEFAULTS: dict[str, Any] = {"target": "one_step", "recent_samples": 10_000, "max_samples": 50_000}
-"""How the dynamics model's training rows are chosen (see ``HierarchicalTD3.train_dynamics``)."""
-DYNAMICS_TARGETS = ("one_step", "segment")
 PRECISIONS = {"float32": None, "bfloat16": th.bfloat16}
 """The autocast dtype of each ``gcmr_precision`` / ``landmark_precision`` (``None``: no autocast)."""
 
@@ -171,13 +169,16 @@ class HierarchicalTD3(TD3):
     :param rollout_planning_coef: GCMR's lambda_osrp on the low-level actor's one-step rollout planning term;
         0 disables it.
     :param rollout_planning_freq: The planning term is added on every this many low-level actor updates.
-    :param dynamics_kwargs: Settings of the dynamics ensemble: ``n_members`` (5), ``hidden_size`` (256),
-        ``learning_rate`` (5e-3), ``batch_size`` (512), ``max_epochs`` (50), ``holdout_fraction`` (0.2),
-        ``eval_every`` (5), ``patience`` (4); and of its data: ``target`` (``"one_step"``: (s_t, a_t) ->
-        s_(t+1) - s_t from the low-level buffer; ``"segment"``: the reference code's (s_t, a_t) -> s_(t+c) - s_t
-        from the high-level buffer, first action only), ``recent_samples`` (10,000) and ``max_samples``
-        (50,000): past ``max_samples`` rows, a round uses the latest ``recent_samples`` plus ``max_samples``
-        drawn at random.
+    :param dynamics_kwargs: Settings of the dynamics ensemble (the arguments of ``sb3_hrl.DynamicsEnsemble``):
+        ``n_members`` (5), ``hidden_size`` (256), ``learning_rate`` (5e-3), ``batch_size`` (512), ``max_epochs``
+        (50), ``max_updates`` (1000 Adam steps per round; ``None``: unbounded, the reference), ``holdout_fraction``
+        (0.2), ``eval_every`` (1), ``patience`` (5), ``stop_metric`` (``"nll"``; the reference's
+        ``"weighted_mse"``), ``weight_decay`` (5e-5), ``normalize_targets``
+        (True); and of its data: ``target`` (``"one_step"``: (s_t, a_t) -> s_(t+1) - s_t from the low-level
+        buffer; ``"segment"``: the reference code's (s_t, a_t) -> s_(t+c) - s_t from the high-level buffer,
+        first action only), ``recent_samples`` (10,000) and ``max_samples`` (50,000): past ``max_samples`` rows,
+        a round uses the latest ``recent_samples`` plus ``max_samples`` drawn at random. Rows are held out by
+        buffer slot, the same slots in every round.
     :param dynamics_start_step: First env step at which the dynamics model is trained.
     :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
     :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
@@ -370,6 +371,7 @@ class HierarchicalTD3(TD3):
         self.landmark_graph: LandmarkGraph | None = None
         self.last_landmark_refresh: int | None = None
         self.last_dynamics_fit: int | None = None
+        self.dynamics_history: list[dict[str, float]] = []
         if _init_setup_model:
             self._setup_model()
 
@@ -1011,45 +1013,18 @@ class HierarchicalTD3(TD3):
         self.logger.record("adjacency/n_cells", memory.n_cells)
         self.logger.record("adjacency/n_adjacent_pairs", memory.n_adjacent_pairs)
 
-    def dynamics_training_data(self) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """(state, action, state change) rows for a training round, per ``dynamics_kwargs['target']``.
-
-        ``"one_step"`` reads low-level transitions; ``"segment"`` reads high-level segments, pairing the first
-        action with the change over the whole segment (the reference code's model, used there as if it were
-        one-step). Up to ``max_samples`` rows are all used; past that, the latest ``recent_samples`` plus
-        ``max_samples`` drawn at random (the reference's 10,000 + 50,000).
-        """
-        data = self._dynamics_data
-        buffer = self.replay_buffer.low if data["target"] == "one_step" else self.replay_buffer.high
-        ring = buffer.ring
-        if len(ring) <= data["max_samples"]:
-            idx = th.arange(len(ring), device=self.device)
-        else:
-            idx = th.cat([ring.latest_indices(data["recent_samples"]), ring.sample_indices(data["max_samples"], self._generator)])
-        if data["target"] == "one_step":
-            rows = ring.rows(idx)
-            start = th.cat([rows["observation"], rows["achieved_goal"]], dim=-1)
-            end = th.cat([rows["next_observation"], rows["next_achieved_goal"]], dim=-1)
-            action = rows["action"]
-        else:
-            batch = buffer.batch(idx)
-            start = th.cat([batch.observation, batch.achieved_goal], dim=-1)
-            end = th.cat([batch.next_observation, batch.next_achieved_goal], dim=-1)
-            action = batch.actions[:, 0]
-        return start, action, end - start
-
     def train_dynamics(self) -> None:
-        """One training round of the dynamics ensemble (called by ``DynamicsTrainingCallback``)."""
-        buffer = self.replay_buffer.low if self._dynamics_data["target"] == "one_step" else self.replay_buffer.high
-        if len(buffer) < 2:
+        """One training round of the dynamics ensemble (called by ``DynamicsTrainingCallback``); its model health
+        is logged and appended to ``dynamics_history``."""
+        holdout_fraction = self.dynamics.holdout_fraction
+        if not gcmr.can_train(self.replay_buffer, self._dynamics_data, holdout_fraction):
             return
         self.policy.set_training_mode(True)
-        fit = self.dynamics.fit(*self.dynamics_training_data(), self._generator)
+        rows = gcmr.training_rows(self.replay_buffer, self._dynamics_data, holdout_fraction, self._generator)
+        fit = gcmr.train_round(self.dynamics, rows, self._generator)
         self.last_dynamics_fit = self.num_timesteps
-        self.logger.record("train/dynamics_nll", fit.nll)
-        self.logger.record("train/dynamics_holdout_mse", fit.holdout_mse)
-        self.logger.record("dynamics/epochs", fit.epochs)
-        self.logger.record("dynamics/n_samples", fit.n_samples)
+        self.dynamics_history.append(gcmr.health_row(self.num_timesteps, fit))
+        gcmr.record_fit(self.logger, fit)
 
     def train(self, gradient_steps: int, batch_size: int = 128) -> None:
         self.policy.set_training_mode(True)
