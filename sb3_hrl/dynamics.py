@@ -25,6 +25,9 @@ AT_BOUND_MARGIN = 0.05
 MIN_RELATIVE_MSE = 0.01
 """A training round ends early once the held-out MSE is below this share of the targets' variance (the reference
 stops below an absolute 0.01, which depends on the task's units: raw Fetch deltas start below it)."""
+SAMPLE_NOISES = ("gaussian", "uniform")
+"""How a prediction samples around the mean: ``mu + N(0, 1) * sigma`` (the paper) or ``mu + U[0, 1) * sigma``
+(the reference code: one-sided, biased by sigma / 2)."""
 STOP_METRICS = ("nll", "weighted_mse", "mse")
 """Held-out metrics a training round can stop on (see ``DynamicsEnsemble``)."""
 HOLDOUT_HASH = 2654435761
@@ -131,6 +134,7 @@ class DynamicsEnsemble(nn.Module):
     :param weight_decay: Coefficient of the L2 penalty ``wd / 2 * ||W||^2`` on every layer's weights (0: the
         reference).
     :param normalize_targets: Standardise the state changes per output before fitting them.
+    :param sample_noise: ``"gaussian"`` or ``"uniform"`` (the reference's one-sided noise, see ``SAMPLE_NOISES``).
     """
 
     def __init__(
@@ -149,6 +153,7 @@ class DynamicsEnsemble(nn.Module):
         stop_metric: str = "nll",
         weight_decay: float = 5e-5,
         normalize_targets: bool = True,
+        sample_noise: str = "gaussian",
     ) -> None:
         super().__init__()
         counts = {"n_members": n_members, "hidden_size": hidden_size, "batch_size": batch_size, "max_epochs": max_epochs}
@@ -160,13 +165,15 @@ class DynamicsEnsemble(nn.Module):
             raise ValueError(f"dynamics_kwargs['holdout_fraction'] must be in (0, 1), got {holdout_fraction}.")
         if stop_metric not in STOP_METRICS:
             raise ValueError(f"Unknown dynamics_kwargs['stop_metric']={stop_metric!r}: use one of {STOP_METRICS}.")
+        if sample_noise not in SAMPLE_NOISES:
+            raise ValueError(f"Unknown dynamics_kwargs['sample_noise']={sample_noise!r}: use one of {SAMPLE_NOISES}.")
         if weight_decay < 0:
             raise ValueError(f"dynamics_kwargs['weight_decay'] must be >= 0, got {weight_decay}.")
         self.state_dim, self.action_dim, self.n_members = state_dim, action_dim, n_members
         self.batch_size, self.max_epochs, self.max_updates = batch_size, max_epochs, max_updates
         self.holdout_fraction, self.eval_every, self.patience = holdout_fraction, eval_every, patience
         self.stop_metric, self.weight_decay = stop_metric, weight_decay
-        self.normalize_targets = normalize_targets
+        self.normalize_targets, self.sample_noise = normalize_targets, sample_noise
         in_dim = state_dim + action_dim
         self.layers = nn.ModuleList(
             [
@@ -213,16 +220,16 @@ class DynamicsEnsemble(nn.Module):
         """A sample of ``s' - s`` for each row of ``[batch, dim]`` inputs, from one member drawn per row.
 
         Rows are dealt to members by a random permutation (a uniform member per row, in equal shares), so
-        the batch runs as one member-major matmul. The Gaussian sample is reparameterised: gradients flow
-        from the prediction into ``state`` and ``action`` (the penalty and the planning loss need that).
-        The reference samples ``mu + U[0, 1) * sigma``; this is the paper's Gaussian.
+        the batch runs as one member-major matmul. The sample (``sample_noise``) is reparameterised: gradients
+        flow from the prediction into ``state`` and ``action`` (the penalty and the planning loss need that).
         """
         n, b = state.shape[0], self.n_members
         per_member = -(-n // b)
         order = th.randperm(n, generator=generator).to(state.device)
         padded = th.cat([order, order[: per_member * b - n]])
         mean, logvar = self(state[padded].reshape(b, per_member, -1), action[padded].reshape(b, per_member, -1))
-        noise = th.randn(mean.shape, generator=generator).to(mean.device)
+        draw = th.randn if self.sample_noise == "gaussian" else th.rand
+        noise = draw(mean.shape, generator=generator).to(mean.device)
         delta = (mean + noise * (0.5 * logvar).exp()).reshape(b * per_member, -1)[:n]
         return self.target_mean + self.target_std * delta[th.argsort(order)]
 

@@ -34,6 +34,28 @@ GCMR = {
     "rollout_planning_freq": 10,
 }
 
+# Where the authors' code differs from the defaults (reference section 1.3 and 2), for the control preset: the
+# segment model with the code's training and one-sided sampling, the target networks moved after every critic
+# update, the penalty's bound divided by its 2048 probes, Huber TD losses with critic weight decay 1e-4, and the
+# low-level actor updated on every 5th critic iteration. The raw-unit noise and probes are per task (tasks.py).
+REFERENCE_CODE = {
+    "dynamics_kwargs": {
+        "target": "segment",
+        "stop_metric": "weighted_mse",
+        "eval_every": 5,
+        "patience": 4,
+        "max_updates": None,
+        "weight_decay": 0.0,
+        "normalize_targets": False,
+        "sample_noise": "uniform",
+    },
+    "target_update": "critic",
+    "gradient_penalty_bound_scale": 1 / 2048,
+    "critic_loss": "huber",
+    "critic_weight_decay": 1e-4,
+    "policy_delay": 5,
+}
+
 
 @dataclass(frozen=True)
 class Method:
@@ -86,6 +108,14 @@ METHODS: dict[str, Method] = {
         ("core", "adjacency", "landmarks", "gcmr"),
         {"landmark_loss": "aclg", **GCMR},
     ),
+    "aclg_gcmr_reference": Method(
+        "ACLG + GCMR as the authors' code runs it, the control for claims about the method: the reference's\n"
+        "segment dynamics model (first action -> c-step change) with its training and one-sided sampling, target\n"
+        "networks moved after every critic update, the penalty bound / 2048, Huber TD losses, critic weight decay\n"
+        "1e-4, the low-level actor on every 5th critic update, and its target noise and probes in raw units.",
+        ("core", "adjacency", "landmarks", "gcmr"),
+        {"landmark_loss": "aclg", **GCMR, **REFERENCE_CODE},
+    ),
 }
 
 # Preset file name -> method. hier_td3.yml is what `python -m rl_zoo3.train --algo hier_td3` reads by default.
@@ -98,6 +128,7 @@ PRESETS: dict[str, str] = {
     "gcmr": "gcmr",
     "aclg_gcmr": "aclg_gcmr",
     "aclg_gcmr_bf16": "aclg_gcmr",
+    "aclg_gcmr_reference": "aclg_gcmr_reference",
     "hier_td3": "aclg_gcmr",
 }
 
@@ -164,6 +195,8 @@ def _scalar(value: Any) -> str:
         return "'" + value.replace("'", "''") + "'"
     if isinstance(value, list):
         return "[" + ", ".join(_scalar(item) for item in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ", ".join(f"{key}: {_scalar(item)}" for key, item in value.items()) + "}"
     raise TypeError(f"No YAML form for {value!r} of type {type(value).__name__}")
 
 

@@ -185,3 +185,69 @@ def test_targets_are_scaled_and_predictions_come_back_in_state_units() -> None:
     assert th.allclose(model.target_std, delta.std(0), rtol=0.1)
     error = (model.mean_delta(state, action).mean(0) - delta).abs().mean()
     assert error < 0.1 * delta.std(0).mean()
+
+
+def ant_stream(n: int, seed: int = 0) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+    """(state, action, state change) of AntMazeU-v0 that drift as a run's data does: uniform random actions for
+    the first 30%, then a noisy sinusoidal gait, then a bang-bang gait (saturated torques, as TD3 policies learn),
+    whose joint-velocity changes spread over twice as wide."""
+    import gymnasium as gym
+    import numpy as np
+
+    import sb3_hrl  # noqa: F401  (registers the tasks)
+
+    env = gym.make("AntMazeU-v0")
+    rng = np.random.default_rng(seed)
+    obs, _ = env.reset(seed=seed)
+    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+    t, phase, amp, freq = 0, rng.uniform(0, 2 * np.pi, 8), rng.uniform(0.3, 1.0, 8), rng.uniform(0.5, 2.0)
+    while len(rows) < n:
+        progress = len(rows) / n
+        wave = np.sin(freq * t + phase)
+        if progress < 0.3:
+            action = rng.uniform(-1.0, 1.0, 8)
+        elif progress < 0.65:
+            action = np.clip(amp * wave + 0.3 * rng.normal(size=8), -1.0, 1.0)
+        else:
+            action = np.clip(np.sign(wave) + 0.1 * rng.normal(size=8), -1.0, 1.0)
+        state = np.concatenate([obs["observation"], obs["achieved_goal"]])
+        obs, _, terminated, truncated, _ = env.step(action.astype(np.float32))
+        rows.append((state, action, np.concatenate([obs["observation"], obs["achieved_goal"]]) - state))
+        t += 1
+        if terminated or truncated:
+            obs, _ = env.reset()
+            t, phase, amp, freq = 0, rng.uniform(0, 2 * np.pi, 8), rng.uniform(0.3, 1.0, 8), rng.uniform(0.5, 2.0)
+    env.close()
+    return tuple(th.as_tensor(np.array(column), dtype=th.float32) for column in zip(*rows))
+
+
+def test_twenty_warm_started_rounds_on_a_drifting_ant_stream_stay_healthy() -> None:
+    """The run's regime: a round every few thousand steps, warm-started, on the growing buffer, held out by slot.
+
+    The width and the bound on a round's Adam steps are cut to fit CI. The previous model (raw targets under a
+    fixed log-variance cap, an MSE early stop that ran most rounds to 50 epochs, a fresh holdout each round, no
+    weight decay) fails here: on this stream its weight norm grew from 39 to 164 over the first 17 rounds, and on."""
+    state, action, delta = ant_stream(8000)
+    model = DynamicsEnsemble(state.shape[1], action.shape[1], hidden_size=32, batch_size=128, max_updates=300)
+    generator = th.Generator().manual_seed(0)
+    norms = []
+    for round_ in range(20):
+        n = 2000 + 300 * round_
+        fit = model.fit(state[:n], action[:n], delta[:n], generator, holdout=holdout_slots(th.arange(n), 0.2))
+        assert 0.5 <= fit.health.calibration <= 2.0, (round_, fit.health)
+        assert fit.health.logvar_at_bound < 0.05, (round_, fit.health)
+        norms.append(fit.health.weight_norm)
+    assert norms[-1] < 2.0 * norms[0] and norms[-1] < 1.25 * norms[9], norms
+
+
+def test_uniform_sample_noise_is_one_sided() -> None:
+    """The reference's mu + U[0, 1) * sigma never falls below the member's mean; the Gaussian does."""
+    below = {}
+    for noise in ("gaussian", "uniform"):
+        model = DynamicsEnsemble(2, 1, n_members=1, hidden_size=8, sample_noise=noise)
+        with th.no_grad():
+            model.layers[-1].bias[:, 0, 2:] = 0.0  # log-variance near 0 before the soft bounds
+        state, action = th.randn(500, 2), th.randn(500, 1)
+        mean = model.mean_delta(state, action)[0]
+        below[noise] = float((model.sample_delta(state, action, th.Generator().manual_seed(0)) < mean - 1e-6).float().mean())
+    assert below["uniform"] == 0.0 and 0.3 < below["gaussian"] < 0.7

@@ -1,5 +1,9 @@
 """GCMR inside HierarchicalTD3: schedules, gating, logging, save/load and configuration errors."""
 
+import io
+import zipfile
+from pathlib import Path
+
 import pytest
 import torch as th
 from stable_baselines3.common.callbacks import CallbackList
@@ -59,9 +63,18 @@ def test_gcmr_trains_on_its_schedule_and_logs_every_key() -> None:
         "train/gradient_penalty",
         "train/reward_lipschitz_bound",
         "train/osrp_loss",
+        "dynamics/holdout_nll",
+        "dynamics/calibration",
+        "dynamics/logvar_at_bound",
+        "dynamics/weight_norm",
+        "dynamics/updates",
     ):
         assert key in logged and logged[key] == logged[key], key  # present and not NaN
     assert logged["train/reward_lipschitz_bound"] > 0
+    # one model-health row per training round (150 and 250), the last one what the logger got
+    assert [row["step"] for row in model.dynamics_history] == [150, 250]
+    assert model.dynamics_history[-1]["calibration"] == logged["dynamics/calibration"]
+    assert set(model.dynamics_history[-1]) == set(gcmr.HEALTH_COLUMNS)
 
 
 def test_the_dynamics_callback_is_added_once() -> None:
@@ -85,6 +98,25 @@ def test_save_and_load_keep_the_ensemble_and_its_scaler(tmp_path) -> None:
     saved_opt = model.dynamics.optimizer.state_dict()["state"]
     loaded_opt = loaded.dynamics.optimizer.state_dict()["state"]
     assert th.equal(saved_opt[0]["exp_avg"], loaded_opt[0]["exp_avg"])
+    assert loaded.dynamics_history == model.dynamics_history and len(loaded.dynamics_history) == 1
+
+
+@pytest.mark.filterwarnings("ignore:.*lies after the end")
+def test_a_zip_saved_before_target_scaling_loads_as_it_ran_and_trains_on() -> None:
+    """tests/data/gcmr_v0.1.0.zip: the GCMR settings above, 260 steps, saved by sb3-hrl 0.1.0 before the dynamics
+    model scaled its targets or kept a health record."""
+    path = Path(__file__).parent / "data" / "gcmr_v0.1.0.zip"
+    with zipfile.ZipFile(path) as archive:
+        saved = th.load(io.BytesIO(archive.read("dynamics.pth")), weights_only=True)
+    assert "target_std" not in saved
+    loaded = HierarchicalTD3.load(path, env=PlaneGoalEnv())
+    state = loaded.dynamics.state_dict()
+    for key, value in saved.items():
+        assert th.equal(state[key], value), key
+    assert th.equal(state["target_mean"], th.zeros(3)) and th.equal(state["target_std"], th.ones(3))
+    assert loaded.dynamics.is_trained and loaded.dynamics_history == []
+    loaded.learn(100, reset_num_timesteps=False)
+    assert [row["step"] for row in loaded.dynamics_history] == [350]
 
 
 @pytest.mark.filterwarnings("ignore:.*lies after the end")
@@ -163,3 +195,35 @@ def test_bfloat16_precision_trains_and_keeps_float32_weights() -> None:
     logged = {**recorder.values, **model.logger.name_to_value}
     assert all(th.isfinite(th.tensor(logged[key])) for key in ("train/gradient_penalty", "train/osrp_loss", "train/relabel_shift"))
     assert all(p.dtype == th.float32 for p in model.policy.parameters())
+
+
+@pytest.mark.parametrize(("target_update", "moved"), [("actor", False), ("critic", True)])
+def test_target_networks_follow_the_actor_or_every_critic_update(target_update: str, moved: bool) -> None:
+    """With the actor update 1000 steps away, only target_update="critic" (the reference code) moves the targets."""
+    kwargs = dict(policy_kwargs=dict(net_arch=[8]), learning_starts=20, subgoal_freq=4, policy_delay=1000, seed=0)
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), target_update=target_update, **kwargs)
+    before = [p.clone() for p in model.policy.low.critic_target.parameters()]
+    model.learn(40)
+    assert model._n_low_actor_updates == 0 and model._n_low_critic_updates == 20
+    changed = any(not th.equal(a, b) for a, b in zip(before, model.policy.low.critic_target.parameters()))
+    assert changed == moved
+
+
+def test_critic_weight_decay_reaches_only_the_critics_optimizers(tmp_path) -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), policy_kwargs=dict(net_arch=[8]), critic_weight_decay=1e-4)
+    for level in (model.policy.low, model.policy.high):
+        assert level.critic_optimizer.param_groups[0]["weight_decay"] == 1e-4
+        assert level.actor_optimizer.param_groups[0]["weight_decay"] == 0
+    model.save(tmp_path / "decay.zip")
+    loaded = HierarchicalTD3.load(tmp_path / "decay.zip", env=PlaneGoalEnv())
+    assert loaded.policy.high.critic_optimizer.param_groups[0]["weight_decay"] == 1e-4
+
+
+def test_probe_scale_narrows_the_penalty_probes(monkeypatch) -> None:
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "gradient_penalty_probe_scale": 0.1})
+    model.learn(210)
+    seen = []
+    monkeypatch.setattr("sb3_hrl.hier_td3.hier_td3.gradient_penalty", lambda critic, inputs, actions, bound: seen.append(actions) or actions.sum() * 0)
+    batch = model.replay_buffer.low.sample(8, model._generator)
+    model._gradient_penalty(batch, model._low_inputs(batch), {})
+    assert seen[0].abs().max() <= 0.1 and seen[0].abs().max() > 0.05

@@ -24,6 +24,9 @@ EXPECTED = {
     "gcmr": dict(adjacency_coef=0.0, landmark_loss=None, **GCMR_ON),
     "aclg_gcmr": dict(landmark_loss="aclg", **GCMR_ON),
     "aclg_gcmr_bf16": dict(landmark_loss="aclg", gcmr_precision="bfloat16", landmark_precision="bfloat16", **GCMR_ON),
+    "aclg_gcmr_reference": dict(
+        landmark_loss="aclg", target_update="critic", critic_loss="huber", critic_weight_decay=1e-4, policy_delay=5, **GCMR_ON
+    ),
     "hier_td3": dict(landmark_loss="aclg", **GCMR_ON),
 }
 
@@ -132,3 +135,22 @@ def test_bf16_preset_changes_only_the_precision(name: str, precisions: int) -> N
         assert changed == dict.fromkeys(changed, "bfloat16") and len(changed) == precisions
         assert all(key.endswith("_precision") for key in changed)
         assert {k: v for k, v in fast[env_id].items() if k not in changed} == plain[env_id]
+
+
+def test_reference_preset_runs_the_reference_code_with_its_raw_units() -> None:
+    """What the control preset changes against aclg_gcmr, per task: the code's settings everywhere, its raw-unit
+    noise converted where our actions or subgoals are scaled (ant torques 1/30, maze subgoals 1/10)."""
+    reference, default = load("aclg_gcmr_reference"), load("aclg_gcmr")
+    ant, point = reference["AntMazeU-v0"], reference["PointMazeU-v0"]
+    assert ant["dynamics_kwargs"]["target"] == "segment" and ant["dynamics_kwargs"]["sample_noise"] == "uniform"
+    assert ant["dynamics_kwargs"]["max_updates"] is None and ant["gradient_penalty_bound_scale"] == 1 / 2048
+    assert ant["gradient_penalty_probe_scale"] == pytest.approx(1 / 30) and ant["target_policy_noise"] == pytest.approx(0.2 / 30)
+    assert point["high_target_policy_noise"] == pytest.approx(0.02) and "gradient_penalty_probe_scale" not in point
+    fetch = reference["FetchPushGoal-v0"]
+    assert fetch["high_target_policy_noise"] == default["FetchPushGoal-v0"]["high_target_policy_noise"]
+    for env_id in TASKS:
+        shared = {k: v for k, v in default[env_id].items() if k in reference[env_id]}
+        assert {k for k, v in shared.items() if reference[env_id][k] != v} <= {
+            "critic_loss", "policy_delay", "target_policy_noise", "target_noise_clip", "high_target_policy_noise",
+            "high_target_noise_clip",
+        }, env_id

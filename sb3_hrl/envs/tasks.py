@@ -406,6 +406,13 @@ ANT_MAZE_U = MazeSpec(
 # The papers' low-level sigma of 1.0 is 1/30 of the rllab ant's +-30 action range; gymnasium's ant acts in +-1
 # (gear 150), so the same share of the range is 0.033.
 ANT = Hyperparams(low_noise_sigma=0.033)
+# The reference code's target-policy noise N(0, 0.2) clipped to 0.5 is in raw units: on the mazes' subgoals
+# (+-10) that is 0.02 / 0.05 of the normalised range, and on the ant's torques (the rllab ant's +-30, gear 1;
+# ours +-1, gear 30) 1/30 of it, like the gradient penalty's U[-1, 1] probes. The point acts in +-1: raw units.
+MAZE_REFERENCE_UNITS = dict(high_target_policy_noise=0.2 / 10, high_target_noise_clip=0.5 / 10)
+ANT_REFERENCE_UNITS = dict(
+    MAZE_REFERENCE_UNITS, target_policy_noise=0.2 / 30, target_noise_clip=0.5 / 30, gradient_penalty_probe_scale=1 / 30
+)
 # HIGL's landmarks on the U mazes (paper's Table 3: 20 + 20); HIGL's README trains the U, W and stochastic
 # ant mazes for 1e6 steps.
 HIGL_ANT_U = dict(n_coverage_landmarks=20, n_novelty_landmarks=20)
@@ -459,21 +466,21 @@ TASKS: dict[str, Task] = {
         max_episode_steps=500,
         n_timesteps=500_000,
         hyperparams=Hyperparams(adjacency_factor=0.7, rollout_planning_coef=5e-5),
-        method_overrides=_overrides(higl=dict(HIGL_ANT_U, landmark_shift=0.5)),
+        method_overrides=_overrides(aclg_gcmr_reference=MAZE_REFERENCE_UNITS, higl=dict(HIGL_ANT_U, landmark_shift=0.5)),
     ),
     "AntMazeU-v0": Task(
         env=ANT_MAZE_U,
         max_episode_steps=500,
         n_timesteps=700_000,
         hyperparams=ANT,
-        method_overrides=_overrides(higl=dict(HIGL_ANT_U, n_timesteps=1_000_000)),
+        method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS, higl=dict(HIGL_ANT_U, n_timesteps=1_000_000)),
     ),
     "AntMazeUDense-v0": Task(
         env=replace(ANT_MAZE_U, reward_type="dense"),
         max_episode_steps=500,
         n_timesteps=700_000,
         hyperparams=ANT,
-        method_overrides=_overrides(higl=dict(HIGL_ANT_U, n_timesteps=1_000_000)),
+        method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS, higl=dict(HIGL_ANT_U, n_timesteps=1_000_000)),
     ),
     "AntMazeW-v0": Task(
         env=MazeSpec(
@@ -493,7 +500,7 @@ TASKS: dict[str, Task] = {
         max_episode_steps=500,
         n_timesteps=600_000,
         hyperparams=replace(ANT, soft_relabel_shift=10.0),
-        method_overrides=_overrides(higl=dict(n_timesteps=1_000_000)),
+        method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS, higl=dict(n_timesteps=1_000_000)),
     ),
     "AntMazeBottleneck-v0": Task(
         env=replace(
@@ -506,7 +513,7 @@ TASKS: dict[str, Task] = {
         n_timesteps=700_000,
         hyperparams=replace(ANT, learning_starts=600, gradient_penalty_coef=10.0, rollout_planning_coef=5e-3),
         time_feature=False,
-        method_overrides=_overrides(higl=HIGL_ANT_U),
+        method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS, higl=HIGL_ANT_U),
     ),
     "AntMazeLargeU-v0": Task(
         env=replace(
@@ -520,14 +527,14 @@ TASKS: dict[str, Task] = {
         max_episode_steps=500,
         n_timesteps=1_200_000,
         hyperparams=replace(ANT, landmark_shift=3.0, soft_relabel_shift=30.0),
-        method_overrides=_overrides(higl=dict(HIGL_ANT_U, landmark_shift=2.0)),
+        method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS, higl=dict(HIGL_ANT_U, landmark_shift=2.0)),
     ),
     "AntMazeStochasticU-v0": Task(
         env=replace(ANT_MAZE_U, xy_noise_sigma=0.05),
         max_episode_steps=500,
         n_timesteps=700_000,
         hyperparams=ANT,
-        method_overrides=_overrides(higl=dict(HIGL_ANT_U, n_timesteps=1_000_000)),
+        method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS, higl=dict(HIGL_ANT_U, n_timesteps=1_000_000)),
     ),
     "Reacher3D-v0": Task(
         env=ReachSpec(

@@ -50,6 +50,7 @@ SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 CRITIC_LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
+TARGET_UPDATES = ("actor", "critic")
 PRECISIONS = {"float32": None, "bfloat16": th.bfloat16}
 """The autocast dtype of each ``gcmr_precision`` / ``landmark_precision`` (``None``: no autocast)."""
 
@@ -128,6 +129,10 @@ class HierarchicalTD3(TD3):
     :param n_correction_candidates: Gaussian candidates drawn by the correction (besides the original
         subgoal and the achieved one).
     :param critic_loss: ``"mse"`` (the paper's equation, SB3's TD3) or ``"huber"`` (the reference code).
+    :param critic_weight_decay: Adam's (L2) weight decay on both levels' critics; the reference code uses 1e-4.
+    :param target_update: When the target networks take their soft update: ``"actor"`` at each actor update (TD3,
+        SB3), or ``"critic"`` after every critic update (the reference code: with the penalty's 5 critic updates
+        per step, 5x the tracking per env step).
     :param adjacency_coef: lambda_adj of HRAC's adjacency constraint on the high-level actor; 0 disables the
         constraint (and the adjacency network, unless ``landmark_loss="higl"`` needs it).
     :param adjacency_factor: Achieved goals less than ``int(subgoal_freq * adjacency_factor)`` steps apart
@@ -164,6 +169,8 @@ class HierarchicalTD3(TD3):
     :param gradient_penalty_probes: Probe actions per critic-batch state (128 x 16 = the reference's 2048).
     :param gradient_penalty_bound_scale: Factor on the bound sqrt(N) / (1 - gamma) x L_r; the reference code
         divides by its 2048 probes (1 / 2048), which turns the penalty into a plain slope penalty.
+    :param gradient_penalty_probe_scale: Probe actions are drawn from U[-scale, scale] of the normalised action
+        box; the reference's U[-1, 1] in raw units is 1/30 of the ant's +-30 torque range.
     :param critic_updates_per_step: Low-level critic updates per gradient step while the penalty is active
         (each on a fresh batch), as WGAN-GP does against the penalty's drag.
     :param rollout_planning_coef: GCMR's lambda_osrp on the low-level actor's one-step rollout planning term;
@@ -234,6 +241,8 @@ class HierarchicalTD3(TD3):
         correction: str = "hiro",
         n_correction_candidates: int = 10,
         critic_loss: str = "mse",
+        critic_weight_decay: float = 0.0,
+        target_update: str = "actor",
         adjacency_coef: float = 0.0,
         adjacency_factor: float = 0.5,
         adjacency_margins: tuple[float, float] = (1.0, 1.2),
@@ -261,6 +270,7 @@ class HierarchicalTD3(TD3):
         gradient_penalty_freq: int = 5,
         gradient_penalty_probes: int = 16,
         gradient_penalty_bound_scale: float = 1.0,
+        gradient_penalty_probe_scale: float = 1.0,
         critic_updates_per_step: int = 5,
         rollout_planning_coef: float = 0.0,
         rollout_planning_freq: int = 10,
@@ -319,6 +329,8 @@ class HierarchicalTD3(TD3):
         self.correction = correction
         self.n_correction_candidates = n_correction_candidates
         self.critic_loss = critic_loss
+        self.critic_weight_decay = critic_weight_decay
+        self.target_update = target_update
         self.adjacency_coef = adjacency_coef
         self.adjacency_factor = adjacency_factor
         self.adjacency_margins = tuple(adjacency_margins)
@@ -346,6 +358,7 @@ class HierarchicalTD3(TD3):
         self.gradient_penalty_freq = gradient_penalty_freq
         self.gradient_penalty_probes = gradient_penalty_probes
         self.gradient_penalty_bound_scale = gradient_penalty_bound_scale
+        self.gradient_penalty_probe_scale = gradient_penalty_probe_scale
         self.critic_updates_per_step = critic_updates_per_step
         self.rollout_planning_coef = rollout_planning_coef
         self.rollout_planning_freq = rollout_planning_freq
@@ -398,6 +411,8 @@ class HierarchicalTD3(TD3):
             raise ValueError(f"Unknown dynamics_kwargs['target']={self._dynamics_data['target']!r}: use one of {DYNAMICS_TARGETS}.")
         if self.critic_loss not in CRITIC_LOSSES:
             raise ValueError(f"Unknown critic_loss={self.critic_loss!r}: use one of {tuple(CRITIC_LOSSES)}.")
+        if self.target_update not in TARGET_UPDATES:
+            raise ValueError(f"Unknown target_update={self.target_update!r}: use one of {TARGET_UPDATES}.")
         for name in (
             "subgoal_freq",
             "high_train_freq",
@@ -427,6 +442,8 @@ class HierarchicalTD3(TD3):
             "soft_relabel_shift",
             "gradient_penalty_coef",
             "gradient_penalty_bound_scale",
+            "gradient_penalty_probe_scale",
+            "critic_weight_decay",
             "rollout_planning_coef",
             "dynamics_start_step",
             "gcmr_start_step",
@@ -479,6 +496,7 @@ class HierarchicalTD3(TD3):
             subgoal_scheme=self.subgoal_scheme,
             subgoal_freq=self.subgoal_freq,
             actor_learning_rate=self.actor_learning_rate,
+            critic_weight_decay=self.critic_weight_decay,
             **self.policy_kwargs,
         ).to(self.device)
         self._dims = (
@@ -739,7 +757,13 @@ class HierarchicalTD3(TD3):
         level.critic_optimizer.zero_grad()
         loss.backward()
         level.critic_optimizer.step()
+        if self.target_update == "critic":
+            self._update_targets(level)
         return value
+
+    def _update_targets(self, level: LevelNetworks) -> None:
+        polyak_update(level.critic.parameters(), level.critic_target.parameters(), self.tau)
+        polyak_update(level.actor.parameters(), level.actor_target.parameters(), self.tau)
 
     def _apply_actor_loss(
         self,
@@ -764,8 +788,8 @@ class HierarchicalTD3(TD3):
             return value
         loss.backward(inputs=params)
         level.actor_optimizer.step()
-        polyak_update(level.critic.parameters(), level.critic_target.parameters(), self.tau)
-        polyak_update(level.actor.parameters(), level.actor_target.parameters(), self.tau)
+        if self.target_update == "actor":
+            self._update_targets(level)
         return value
 
     def _low_inputs(self, batch: StepBatch) -> th.Tensor:
@@ -792,7 +816,7 @@ class HierarchicalTD3(TD3):
     def _gradient_penalty(self, batch: StepBatch, inputs: th.Tensor, stats: dict[str, list[float]]) -> th.Tensor:
         """MGP on ``gradient_penalty_probes`` probe actions per batch state (see ``sb3_hrl.losses``)."""
         k = self.gradient_penalty_probes
-        actions = probe_actions(inputs.shape[0] * k, self._dims[2], self._generator, self.device)
+        actions = self.gradient_penalty_probe_scale * probe_actions(inputs.shape[0] * k, self._dims[2], self._generator, self.device)
         with self._gcmr_autocast():
             lipschitz = reward_lipschitz_bound(
                 self.dynamics,
@@ -861,15 +885,22 @@ class HierarchicalTD3(TD3):
     def _train_low(self, batch_size: int, update_actor: bool, stats: dict[str, list[float]]) -> None:
         """One low-level gradient step: ``critic_updates_per_step`` critic updates while the penalty is on.
 
-        The target networks only move at the actor update, so the TD targets of all the step's critic
-        minibatches are computed in one batched pass (the same values as one pass per minibatch).
+        With ``target_update="actor"`` the target networks only move at the actor update, so the TD targets of
+        all the step's critic minibatches are computed in one batched pass (the same values as one pass per
+        minibatch); with ``"critic"`` each minibatch's targets are computed after the previous update moved them.
         """
         n_critic = self.critic_updates_per_step if self.gradient_penalty_coef > 0 and self.gcmr_active else 1
         batch = self.replay_buffer.low.sample(n_critic * batch_size, self._generator)
-        reward, target = self._low_targets(batch)
-        stats.setdefault("low_intrinsic_reward", []).append(float(reward.mean()))
-        for minibatch, minibatch_target in zip(batch.chunks(n_critic), target.chunk(n_critic)):
-            self._low_critic_update(minibatch, minibatch_target, stats)
+        if self.target_update == "actor":
+            reward, target = self._low_targets(batch)
+            stats.setdefault("low_intrinsic_reward", []).append(float(reward.mean()))
+            for minibatch, minibatch_target in zip(batch.chunks(n_critic), target.chunk(n_critic)):
+                self._low_critic_update(minibatch, minibatch_target, stats)
+        else:
+            for minibatch in batch.chunks(n_critic):
+                reward, target = self._low_targets(minibatch)
+                stats.setdefault("low_intrinsic_reward", []).append(float(reward.mean()))
+                self._low_critic_update(minibatch, target, stats)
         if update_actor:
             self._low_actor_update(minibatch, stats)
 

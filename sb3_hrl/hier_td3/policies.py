@@ -49,6 +49,7 @@ class LevelNetworks(nn.Module):
     :param action_dim: Size of the level's action (env action for the low level, subgoal for the high).
     :param actor_lr: Actor learning rate.
     :param critic_lr: Critic learning rate.
+    :param critic_weight_decay: The critic optimizer's weight decay (the reference code's 1e-4).
     """
 
     def __init__(
@@ -62,6 +63,7 @@ class LevelNetworks(nn.Module):
         critic_lr: float,
         optimizer_class: type[th.optim.Optimizer],
         optimizer_kwargs: dict[str, Any],
+        critic_weight_decay: float = 0.0,
     ) -> None:
         super().__init__()
         self.actor = nn.Sequential(*create_mlp(input_dim, action_dim, net_arch, activation_fn, squash_output=True))
@@ -69,7 +71,8 @@ class LevelNetworks(nn.Module):
         self.actor_target = copy.deepcopy(self.actor).requires_grad_(False)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_optimizer = optimizer_class(self.actor.parameters(), lr=actor_lr, **optimizer_kwargs)
-        self.critic_optimizer = optimizer_class(self.critic.parameters(), lr=critic_lr, **optimizer_kwargs)
+        critic_kwargs = {**optimizer_kwargs, "weight_decay": critic_weight_decay} if critic_weight_decay else optimizer_kwargs
+        self.critic_optimizer = optimizer_class(self.critic.parameters(), lr=critic_lr, **critic_kwargs)
 
 
 class HierarchicalPolicy(BasePolicy):
@@ -87,6 +90,9 @@ class HierarchicalPolicy(BasePolicy):
     :param net_arch: Hidden sizes of every actor and critic, or ``dict(high=[...], low=[...])``.
     :param activation_fn: Activation of the hidden layers.
     :param n_critics: Number of Q-networks per level (clipped double Q: 2).
+    :param optimizer_class: Optimizer of every actor and critic.
+    :param optimizer_kwargs: Its keyword arguments (default: the fused Adam where available).
+    :param critic_weight_decay: The critics' optimizer weight decay (set by ``HierarchicalTD3``).
     """
 
     def __init__(
@@ -102,6 +108,7 @@ class HierarchicalPolicy(BasePolicy):
         n_critics: int = 2,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        critic_weight_decay: float = 0.0,
     ) -> None:
         super().__init__(observation_space, action_space, squash_output=True)
         net_arch = [300, 300] if net_arch is None else net_arch
@@ -123,7 +130,9 @@ class HierarchicalPolicy(BasePolicy):
             critic_lr=lr_schedule(1),
             optimizer_class=optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
+            critic_weight_decay=critic_weight_decay,
         )
+        self.critic_weight_decay = critic_weight_decay
         self.high = LevelNetworks(obs_dim + 2 * goal_dim, goal_dim, arch["high"], **common)
         self.low = LevelNetworks(obs_dim + goal_dim, action_dim, arch["low"], **common)
 
@@ -138,6 +147,7 @@ class HierarchicalPolicy(BasePolicy):
             n_critics=self.n_critics,
             optimizer_class=self.optimizer_class,
             optimizer_kwargs=self.optimizer_kwargs,
+            critic_weight_decay=self.critic_weight_decay,
             lr_schedule=self._dummy_schedule,
         )
         return data
