@@ -226,7 +226,8 @@ def test_twenty_warm_started_rounds_on_a_drifting_ant_stream_stay_healthy() -> N
 
     The width and the bound on a round's Adam steps are cut to fit CI. The previous model (raw targets under a
     fixed log-variance cap, an MSE early stop that ran most rounds to 50 epochs, a fresh holdout each round, no
-    weight decay) fails here: on this stream its weight norm grew from 39 to 164 over the first 17 rounds, and on."""
+    weight decay) fails here: on this stream its weight norm grew from 39 to 164 over the first 17 rounds, and
+    was still growing."""
     state, action, delta = ant_stream(8000)
     model = DynamicsEnsemble(state.shape[1], action.shape[1], hidden_size=32, batch_size=128, max_updates=300)
     generator = th.Generator().manual_seed(0)
