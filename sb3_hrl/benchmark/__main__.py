@@ -1,11 +1,11 @@
-"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,soak,explore} ...`` (``--help`` on each)."""
+"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,soak,explore,planner} ...`` (``--help`` on each)."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
 
-from sb3_hrl.benchmark import explore, learn, soak, speed
+from sb3_hrl.benchmark import explore, learn, planner, soak, speed
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -16,6 +16,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("learn", learn, "success-rate curves of RL-Zoo3 runs: one CSV per (configuration, seed), a mean +- std PNG"),
         ("soak", soak, "one long run: memory, speed, the size of every growable structure and weight health over time"),
         ("explore", explore, "from a run's replay buffer: how well its low level reaches subgoals, how far it got in the maze"),
+        ("planner", planner, "what a landmark model's planner chooses where its evaluation episode ends, against the walls"),
     ):
         sub = commands.add_parser(
             name, help=summary, description=module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -1,0 +1,187 @@
+"""``python -m sb3_hrl.benchmark planner``: what the landmark planner of a HIGL/ACLG model does where its policy ends
+an evaluation episode, measured against the maze's walls.
+
+A run whose high level proposes subgoals inside a wall may be following its planner: ``LandmarkGraph.select``
+heads for the final goal itself when its direct value passes ``landmark_goal_threshold`` or when every path is
+pruned, and ``prune_edges`` keeps each node's best incoming edge, however low its value. Where the low-level
+critic has never seen the far side of a wall, its values ignore the wall, and the goal's best incoming edge may
+be one straight across it. The report says, at that state:
+
+- ``choice``: the landmark on the best path, or the goal and why (directly reachable, or every path pruned);
+- ``path``: the landmarks the planner would visit (``sb3_hrl.plot.planned_path``) and how many legs of
+  state -> landmarks -> goal are blocked: the way through the maze is over 1.5x the straight line, so the low
+  level, walking toward its subgoal, cannot make them;
+- ``landmarks``: how many there are and how many are closer to the goal through the maze than the state;
+- ``edges``: how many landmark-landmark edges survived the pruning and how many of them are blocked, and the
+  goal's best incoming edge (kept by the pruning whatever its value): where from, its value, whether blocked.
+
+Example, on a zoo checkpoint::
+
+    python -m sb3_hrl.benchmark planner --env AntMazeU-v0 \\
+        --model logs/hier_td3/AntMazeU-v0_1/rl_model_200000_steps.zip
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch as th
+
+from sb3_hrl.benchmark.explore import MazeDistance
+from sb3_hrl.envs.tasks import TASKS, MazeSpec
+from sb3_hrl.landmarks import LandmarkGraph, ValueFn, prune_edges
+from sb3_hrl.plot import NoLandmarksError, maze_task, model_env, planned_path, rebuild_landmarks
+
+BLOCKED_RATIO = 1.5
+"""A leg is blocked when the way through the maze is longer than this many times the straight line: the low level,
+which walks toward its subgoal, cannot make it straight (a leg that only clips a wall's corner is not)."""
+
+
+@dataclass(frozen=True)
+class PlanCheck:
+    """The planner at one state (see the module docstring)."""
+
+    state: np.ndarray
+    goal: np.ndarray
+    direct_value: float
+    choice: str
+    path: np.ndarray
+    blocked_legs: int
+    n_landmarks: int
+    landmarks_ahead: int
+    n_edges: int
+    blocked_edges: int
+    goal_edge_from: np.ndarray
+    goal_edge_value: float
+    goal_edge_blocked: bool
+
+
+def blocked(starts: np.ndarray, ends: np.ndarray, task: MazeSpec) -> np.ndarray:
+    """Whether each leg ``starts[i] -> ends[i]`` ([n, 2]) is blocked (see :data:`BLOCKED_RATIO`); a leg whose end
+    lies in a wall's footprint, where no maze distance is defined, counts as not blocked."""
+    out = np.zeros(len(starts), dtype=bool)
+    for end in np.unique(ends, axis=0):
+        rows = np.all(ends == end, axis=1)
+        try:
+            through_maze = MazeDistance(task, tuple(end))(starts[rows])
+        except ValueError:
+            continue
+        out[rows] = through_maze > BLOCKED_RATIO * np.linalg.norm(starts[rows] - end, axis=1)
+    return out
+
+
+@th.no_grad()
+def check_plan(
+    graph: LandmarkGraph,
+    obs: th.Tensor,
+    ag: th.Tensor,
+    goal: th.Tensor,
+    value_fn: ValueFn,
+    clip_value: float,
+    goal_threshold: float,
+    task: MazeSpec,
+) -> PlanCheck:
+    """The planner's decision at one state ``(obs [o], ag [2])`` for ``goal [2]``, measured against ``task``'s walls.
+
+    :param graph: A built landmark graph.
+    :param value_fn: The low-level value the graph was built with (``HierarchicalTD3.landmark_value``).
+    :param clip_value: The model's ``landmark_clip_value``.
+    :param goal_threshold: The model's ``landmark_goal_threshold``.
+    """
+    direct = float(value_fn(obs[None], ag[None], goal[None]).clamp(max=0.0)[0])
+    _, stats = graph.select(obs[None], ag[None], goal[None], value_fn, clip_value, goal_threshold)
+    if float(stats.goal_fraction) == 0.0:
+        choice = "a landmark on the best path"
+    elif direct > goal_threshold:
+        choice = f"the goal: its direct value {direct:.1f} is above landmark_goal_threshold={goal_threshold}"
+    else:
+        choice = "the goal: every path through a landmark is pruned"
+    path = planned_path(graph, obs, ag, goal, value_fn, clip_value, goal_threshold).cpu().numpy().astype(float)
+    state, target = ag.cpu().numpy().astype(float), goal.cpu().numpy().astype(float)
+    stops = np.concatenate([state[None], path, target[None]])
+    landmarks = graph.landmark_ag.cpu().numpy().astype(float)
+    rows, columns = np.nonzero(np.isfinite(graph.edges.cpu().numpy()))
+    to_goal = prune_edges(graph._pair_values(value_fn, graph.landmark_obs, graph.landmark_ag, goal[None]), clip_value)[:, 0]
+    best = int(to_goal.argmax())
+    maze_distance = MazeDistance(task, tuple(target))
+    return PlanCheck(
+        state=state,
+        goal=target,
+        direct_value=direct,
+        choice=choice,
+        path=path,
+        blocked_legs=int(blocked(stops[:-1], stops[1:], task).sum()),
+        n_landmarks=len(landmarks),
+        landmarks_ahead=int((maze_distance(landmarks) < maze_distance(state[None])[0]).sum()),
+        n_edges=len(rows),
+        blocked_edges=int(blocked(landmarks[rows], landmarks[columns], task).sum()),
+        goal_edge_from=landmarks[best],
+        goal_edge_value=float(to_goal[best]),
+        goal_edge_blocked=bool(blocked(landmarks[best : best + 1], target[None], task)[0]),
+    )
+
+
+def report(check: PlanCheck) -> str:
+    """The check as lines of text."""
+    def xy(point: np.ndarray) -> str:
+        return f"({point[0]:.2f}, {point[1]:.2f})"
+
+    path = " -> ".join(xy(point) for point in check.path) or "none"
+    return "\n".join(
+        [
+            f"state {xy(check.state)}, goal {xy(check.goal)}: direct value {check.direct_value:.1f}",
+            f"chooses {check.choice}",
+            f"path: {path}; blocked legs of state -> path -> goal: {check.blocked_legs}",
+            f"landmarks: {check.n_landmarks}, of which {check.landmarks_ahead} are closer to the goal through the maze",
+            f"landmark edges kept: {check.n_edges}, blocked: {check.blocked_edges}",
+            f"the goal's best incoming edge: from {xy(check.goal_edge_from)}, value "
+            f"{check.goal_edge_value:.1f}, blocked: {check.goal_edge_blocked}",
+        ]
+    )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--env", required=True, choices=sorted(TASKS), help="Maze task the model trained on.")
+    parser.add_argument("--model", type=Path, required=True, help="A HierarchicalTD3 zip trained with landmarks.")
+    parser.add_argument("--replay-buffer", type=Path, help="Rebuild the landmarks from this buffer (saved with the model).")
+    parser.add_argument("--steps", type=int, default=None, help="Check the state after this many steps (default: the episode's end).")
+    parser.add_argument("--seed", type=int, default=0, help="Seed of the evaluation episode's reset.")
+
+
+def main(args: argparse.Namespace) -> int:
+    from sb3_hrl import HierarchicalTD3
+
+    try:
+        task = maze_task(args.env, "the check measures the plan against the maze's walls")
+        model = HierarchicalTD3.load(args.model, device="cpu")
+        if args.replay_buffer is not None:
+            rebuild_landmarks(model, args.replay_buffer)
+        if model.landmark_graph is None or model.landmark_graph.n_landmarks == 0:
+            raise NoLandmarksError(f"{args.model} has no landmark graph: pass --replay-buffer to rebuild it.")
+        env = model_env(model, args.env)
+        obs, _ = env.reset(seed=args.seed)
+        state, start, done, steps = None, np.ones(1, dtype=bool), False, 0
+        while not done and (args.steps is None or steps < args.steps):
+            action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
+            obs, _, terminated, truncated, _ = env.step(action)
+            start, done, steps = np.zeros(1, dtype=bool), terminated or truncated, steps + 1
+        env.close()
+    except (ValueError, NoLandmarksError) as error:
+        raise SystemExit(f"error: {error}") from None
+    tensor = {key: th.as_tensor(value, dtype=th.float32) for key, value in obs.items()}
+    check = check_plan(
+        model.landmark_graph,
+        tensor["observation"],
+        tensor["achieved_goal"],
+        tensor["desired_goal"],
+        model.landmark_value,
+        model.landmark_clip_value,
+        model.landmark_goal_threshold,
+        task,
+    )
+    print(f"{args.env}, {args.model} at step {steps} of an evaluation episode:")
+    print(report(check))
+    return 0

@@ -1,0 +1,59 @@
+"""The planner check: on the U maze, a low-level value that ignores the inner wall sends the plan across it."""
+
+import numpy as np
+import torch as th
+
+from sb3_hrl.benchmark.explore import MazeDistance
+from sb3_hrl.benchmark.planner import blocked, check_plan, report
+from sb3_hrl.envs import TASKS
+from sb3_hrl.landmarks import LandmarkGraph
+
+TASK = TASKS["AntMazeU-v0"].env
+GOAL = th.tensor([0.0, 8.0])
+# What an early run has seen: the first leg (y = 0) up to the first corner, none of the far legs.
+LANDMARKS = th.tensor([[x, y] for x in (0.0, 2.0, 4.0, 6.0, 8.0) for y in (-1.0, 1.0)] + [[8.0, 3.0]])
+STUCK = th.tensor([0.0, 1.5])  # under the inner wall, straight below the goal
+
+
+def straight_line_value(obs: th.Tensor, ag: th.Tensor, target: th.Tensor) -> th.Tensor:
+    """A critic that has never met the wall: -20 per unit of straight-line distance (c = 10, gamma 0.95)."""
+    return -20.0 * th.linalg.vector_norm(target - ag, dim=-1)
+
+
+def maze_value(obs: th.Tensor, ag: th.Tensor, target: th.Tensor) -> th.Tensor:
+    """The same cost per unit of distance through the maze."""
+    out = th.empty(ag.shape[0])
+    for point in th.unique(target, dim=0):
+        rows = (target == point).all(dim=1)
+        distance = MazeDistance(TASK, tuple(point.tolist()))(ag[rows].numpy().astype(float))
+        out[rows] = th.as_tensor(-20.0 * distance, dtype=th.float32)
+    return out
+
+
+def check(value_fn):
+    graph = LandmarkGraph()
+    graph.build(th.zeros(len(LANDMARKS), 1), LANDMARKS, value_fn, clip_value=-38.0)
+    return check_plan(graph, th.zeros(1), STUCK, GOAL, value_fn, -38.0, -10.0, TASK)
+
+
+def test_a_wall_blind_value_plans_across_the_inner_wall() -> None:
+    """The goal's best incoming edge is the one from just under the wall, far below the clip value, and the
+    planner leads the state there and then straight north into the wall."""
+    blind = check(straight_line_value)
+    assert blind.goal_edge_blocked and blind.goal_edge_value < -38.0 and blind.goal_edge_from.tolist() == [0.0, 1.0]
+    assert blind.path.tolist() == [[0.0, 1.0]] and blind.blocked_legs == 1
+    assert blind.choice == "a landmark on the best path" and blind.n_landmarks == 11 and blind.landmarks_ahead == 9
+    assert "blocked legs of state -> path -> goal: 1" in report(blind)
+
+
+def test_a_value_through_the_maze_plans_around_it() -> None:
+    aware = check(maze_value)
+    assert aware.blocked_legs == 0 and aware.blocked_edges == 0 and not aware.goal_edge_blocked
+    assert aware.path[-1].tolist() == aware.goal_edge_from.tolist() == [8.0, 3.0]  # east, around the corner
+    assert (np.diff(aware.path[:, 0]) >= 0).all()
+
+
+def test_a_leg_is_blocked_when_the_maze_doubles_back() -> None:
+    starts = np.array([[0.0, 1.5], [0.0, 0.0], [8.0, 3.0]])
+    ends = np.array([[0.0, 8.0], [8.0, 0.0], [0.0, 8.0]])
+    assert blocked(starts, ends, TASK).tolist() == [True, False, False]  # the last only clips the wall's corner
