@@ -1,12 +1,18 @@
 """The planner check: on the U maze, a low-level value that ignores the inner wall sends the plan across it."""
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 import torch as th
 
+from sb3_hrl import HierarchicalTD3
+from sb3_hrl.benchmark.__main__ import main as benchmark_main
 from sb3_hrl.benchmark.explore import MazeDistance
 from sb3_hrl.benchmark.planner import blocked, check_plan, report
 from sb3_hrl.envs import TASKS
 from sb3_hrl.landmarks import LandmarkGraph
+from test_plot import TINY
 
 TASK = TASKS["AntMazeU-v0"].env
 GOAL = th.tensor([0.0, 8.0])
@@ -57,3 +63,15 @@ def test_a_leg_is_blocked_when_the_maze_doubles_back() -> None:
     starts = np.array([[0.0, 1.5], [0.0, 0.0], [8.0, 3.0]])
     ends = np.array([[0.0, 8.0], [8.0, 0.0], [0.0, 8.0]])
     assert blocked(starts, ends, TASK).tolist() == [True, False, False]  # the last only clips the wall's corner
+
+
+def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path: Path, capsys) -> None:
+    model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", **TINY).learn(400)
+    model.save(tmp_path / "model.zip")
+    assert benchmark_main(["planner", "--env", "PointMazeU-v0", "--model", str(tmp_path / "model.zip"), "--steps", "20"]) == 0
+    out = capsys.readouterr().out
+    assert "at step 20 of an evaluation episode" in out and "the goal's best incoming edge: from (" in out
+    hiro = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", subgoal_range=10.0, policy_kwargs=dict(net_arch=[8]))
+    hiro.save(tmp_path / "hiro.zip")
+    with pytest.raises(SystemExit, match="no landmark graph"):
+        benchmark_main(["planner", "--env", "PointMazeU-v0", "--model", str(tmp_path / "hiro.zip")])
