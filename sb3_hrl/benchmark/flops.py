@@ -117,7 +117,8 @@ def hierarchical_step_flops(
     planning loss per high-level sample: 128 x 10 x 10 = 12,800); ``dynamics_rows`` (rows of a full
     dynamics training round: the latest 10,000 plus 50,000 drawn, once the data has grown that large).
     The landmark counts are those of a full graph. ``"dynamics_training"`` is the amortised cost of the model's
-    training rounds at ``dynamics_rows``, up to ``max_epochs`` each (early stopping may end a round sooner).
+    training rounds at ``dynamics_rows``, up to ``max_epochs`` epochs or ``max_updates`` minibatches each, whichever
+    is less (early stopping may end a round sooner).
     """
     arch = net_arch if isinstance(net_arch, dict) else {"high": net_arch, "low": net_arch}
     low_in, high_in = obs_dim + goal_dim, obs_dim + 2 * goal_dim
@@ -126,7 +127,10 @@ def hierarchical_step_flops(
     high_actor = mlp_flops([high_in, *arch["high"], goal_dim])
     high_critic = mlp_flops([high_in + goal_dim, *arch["high"], 1])
     low_value = low_actor + n_critics * low_critic
-    dyn = {"n_members": 5, "hidden_size": 256, "max_epochs": 50, "holdout_fraction": 0.2, **(dynamics_kwargs or {})}
+    dyn = {
+        "n_members": 5, "hidden_size": 256, "max_epochs": 50, "max_updates": 1000, "batch_size": 512, "holdout_fraction": 0.2,
+        **(dynamics_kwargs or {}),
+    }  # fmt: skip
     state_dim = obs_dim + goal_dim
     dynamics = mlp_flops([state_dim + action_dim, dyn["hidden_size"], dyn["hidden_size"], 2 * state_dim])
     psi = mlp_flops([goal_dim, 128, 128, 128, 32])  # the adjacency network
@@ -191,7 +195,10 @@ def hierarchical_step_flops(
         flops["rollout_planning"] = actor_updates / rollout_planning_freq * per_planning
     if correction in ("model", "foresight") or gradient_penalty_on or rollout_planning_coef > 0:
         train_rows = dynamics_rows * (1 - dyn["holdout_fraction"])
-        per_round = dyn["max_epochs"] * train_rows * dyn["n_members"] * 3 * dynamics
+        rows_per_round = dyn["max_epochs"] * train_rows
+        if dyn["max_updates"] is not None:
+            rows_per_round = min(rows_per_round, dyn["max_updates"] * dyn["batch_size"])
+        per_round = rows_per_round * dyn["n_members"] * 3 * dynamics
         flops["dynamics_training"] = per_round / dynamics_train_freq
     return flops
 
