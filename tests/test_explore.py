@@ -147,3 +147,16 @@ def test_command_wants_a_maze(trained: tuple[Path, Path]) -> None:
     argv = ["explore", "--env", "Reacher3D-v0", "--model", str(model), "--replay-buffer", str(buffer)]
     with pytest.raises(SystemExit, match="Reacher3D-v0 is not a maze task"):
         main(argv)
+
+
+def test_command_prints_the_dynamics_models_health(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    gcmr = dict(correction="model", dynamics_start_step=60, dynamics_train_freq=20, dynamics_kwargs={"hidden_size": 8, "max_epochs": 1})
+    model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", learning_starts=50, buffer_size=500, seed=0, **gcmr)
+    model.learn(100)
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    argv = ["explore", "--env", "PointMazeU-v0", "--model", str(tmp_path / "model.zip"), "--replay-buffer", str(tmp_path / "buffer.pkl")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out.split("The dynamics model's health")[1].splitlines()
+    assert out[1].startswith("| step | holdout NLL | calibration |")
+    assert [line.split(" | ")[0] for line in out[3:]] == ["| 60", "| 80", "| 100"]

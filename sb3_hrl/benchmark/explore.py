@@ -13,6 +13,8 @@ ant may be getting further along the maze. Both are in the replay buffer, block 
 - ``closest to goal``: the shortest distance through the maze (around the walls) from any achieved goal of the
   block's low-level steps to the task's evaluation goal; the start's is printed above the table.
 
+For a model with a dynamics model (GCMR), the health of its latest training rounds follows (``dynamics_history``).
+
 Example, on a zoo checkpoint (``--save-replay-buffer`` writes the buffer beside the model)::
 
     python -m sb3_hrl.benchmark explore --env AntMazeU-v0 \\
@@ -229,4 +231,23 @@ def main(args: argparse.Namespace) -> int:
     from_start = distance(np.array([start]))[0]
     print(f"{args.env}: the {which} {start} is {from_start:.2f} from the goal {task.eval_goal} through the maze.")
     print(markdown_table(blocks))
+    history = data.get("dynamics_history") or []
+    if history:
+        print(f"\nThe dynamics model's health at its training rounds (sb3_hrl.gcmr.HEALTH_COLUMNS), last {HEALTH_ROWS}:")
+        print(health_table(history[-HEALTH_ROWS:]))
     return 0
+
+
+HEALTH_ROWS = 10
+"""Training rounds of the dynamics model that ``explore`` prints, the latest."""
+
+
+def health_table(history: list[dict[str, float]]) -> str:
+    """Rows of ``HierarchicalTD3.dynamics_history`` as a markdown table."""
+    lines = ["| step | holdout NLL | calibration | log-variance at bound | weight norm | epochs | updates |", "|---|---|---|---|---|---|---|"]
+    for row in history:
+        lines.append(
+            f"| {int(row['step'])} | {row['holdout_nll']:.3f} | {row['calibration']:.3f} | {row['logvar_at_bound']:.3f} | "
+            f"{row['weight_norm']:.1f} | {int(row['epochs'])} | {int(row['updates'])} |"
+        )
+    return "\n".join(lines)

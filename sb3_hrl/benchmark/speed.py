@@ -200,6 +200,8 @@ def features_on(model: Any) -> dict[str, Any]:
     dynamics = getattr(model, "dynamics", None)
     if dynamics is not None:
         state["dynamics_trained"] = bool(dynamics.is_trained)
+        if model.dynamics_history:  # the model's health at its last training round
+            state["dynamics_health"] = model.dynamics_history[-1]
         if model.gradient_penalty_coef > 0 or model.rollout_planning_coef > 0:
             state["gcmr_active"] = bool(model.gcmr_active)  # the penalty and the planning term
     return state
