@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ import pytest
 import torch as th
 
 from goal_envs import PlaneGoalEnv
-from sb3_hrl import HierarchicalTD3
+from sb3_hrl import HierarchicalTD3, gcmr
 from sb3_hrl.benchmark.__main__ import main
 from sb3_hrl.benchmark.configs import PresetNotFoundError, find_config
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, mlp_flops, td3_step_flops
@@ -398,6 +399,24 @@ def test_learn_writes_the_csv_of_a_run_whose_zoo_logs_are_complete(hiro_run, tmp
     assert main([*args, "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
     assert learn.read_csv(hiro_run.csv_path)["steps"].tolist() == [1000, 2000]
     assert json.loads(hiro_run.meta_path.read_text())["resumed"] == []
+
+
+def test_learn_writes_the_dynamics_models_health_beside_the_csv(tmp_path: Path, monkeypatch) -> None:
+    """The final model's dynamics_history becomes <run>_dynamics.csv, cut at --steps; a model without one writes none."""
+    run = learn.Run(find_config("aclg_gcmr"), ENV_ID, 0, tmp_path)
+    schedule = Schedule(2000, 1000, 1)
+    folder = run.zoo_folder(f"{ENV_ID}_1")
+    zoo_folder(folder, {1000: 0.0, 2000: 1.0}, [500, 1000, 1500, 2000], [1, 2, 3, 4], {2000: True})
+    history = [dict.fromkeys(gcmr.HEALTH_COLUMNS, 0.5) | {"step": step} for step in (1000, 2000, 3000)]
+    with zipfile.ZipFile(folder / f"{ENV_ID}.zip", "w") as archive:
+        archive.writestr("data", json.dumps({"dynamics_history": history}))
+    zoo_run(run, schedule, [segment(1)])
+    monkeypatch.setattr(learn, "_run_zoo", lambda *args: pytest.fail("trained again"))
+    args = ["learn", "--env", ENV_ID, "--configs", "aclg_gcmr", "--seeds", "1", "--steps", "2000", "--eval-freq", "1000"]
+    assert main([*args, "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
+    health = learn.read_csv(run.dynamics_csv_path)
+    assert health["step"].tolist() == [1000, 2000] and set(health) == set(gcmr.HEALTH_COLUMNS)
+    assert learn.configs_with_results(ENV_ID, tmp_path, None) == [run.config]  # the health CSV is not a run
 
 
 TINY_HIRO = f"""

@@ -237,12 +237,14 @@ def evaluation_rows(save_path: Path, start_step: int = 0) -> list[dict[str, floa
 
 def dynamics_history(folder: Path, env_id: str) -> list[dict[str, float]]:
     """The model-health record (one row per dynamics training round, ``sb3_hrl.gcmr.HEALTH_COLUMNS``) of the model
-    that a zoo folder ended with: its final zip, else its newest checkpoint; empty for a model without one."""
+    that a zoo folder ended with: its final zip, else its newest readable checkpoint; empty for a model without one."""
     checkpoints = sorted(folder.glob("rl_model_*_steps.zip"), key=lambda path: int(_CHECKPOINT.match(path.name)["step"]))
     for path in [folder / f"{env_id}.zip", *reversed(checkpoints)]:
-        if path.is_file():
+        try:
             with zipfile.ZipFile(path) as archive:
                 return list(json.loads(archive.read("data")).get("dynamics_history", []))
+        except (OSError, zipfile.BadZipFile, KeyError, json.JSONDecodeError):
+            continue  # missing, or not a model zip
     return []
 
 
