@@ -66,7 +66,8 @@ class LandmarkGraphCallback(BaseCallback):
 
 class DynamicsTrainingCallback(BaseCallback):
     """GCMR's model schedule: a training round of the dynamics ensemble every ``train_freq`` env steps from
-    ``start_step`` on (the round logs ``train/dynamics_nll`` and ``train/dynamics_holdout_mse``).
+    ``start_step`` on (the round logs ``train/dynamics_nll`` and the model's held-out health, ``dynamics/*``, and
+    appends it to the model's ``dynamics_history``).
 
     ``HierarchicalTD3`` adds this callback by itself when a component needs the model; pass one explicitly to
     use another schedule than the model's ``dynamics_train_freq`` / ``dynamics_start_step``.
