@@ -414,8 +414,8 @@ def test_learn_writes_the_dynamics_models_health_beside_the_csv(tmp_path: Path, 
     monkeypatch.setattr(learn, "_run_zoo", lambda *args: pytest.fail("trained again"))
     args = ["learn", "--env", ENV_ID, "--configs", "aclg_gcmr", "--seeds", "1", "--steps", "2000", "--eval-freq", "1000"]
     assert main([*args, "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
-    health = learn.read_csv(run.dynamics_csv_path)
-    assert health["step"].tolist() == [1000, 2000] and set(health) == set(gcmr.HEALTH_COLUMNS)
+    header, *rows = run.dynamics_csv_path.read_text().splitlines()
+    assert header.split(",") == list(gcmr.HEALTH_COLUMNS) and [row.split(",")[0] for row in rows] == ["1000", "2000"]
     assert learn.configs_with_results(ENV_ID, tmp_path, None) == [run.config]  # the health CSV is not a run
 
 
