@@ -1,9 +1,12 @@
 """The dynamics ensemble: it fits, routes each sample to one member, and carries gradients."""
 
+import gymnasium as gym
+import numpy as np
 import pytest
 import torch as th
 
 from sb3_hrl.benchmark.dispatch import DispatchCounter
+import sb3_hrl  # noqa: F401  (registers the tasks)
 from sb3_hrl.dynamics import DynamicsEnsemble, holdout_slots
 
 
@@ -28,14 +31,17 @@ def test_ensemble_fits_a_linear_system() -> None:
     assert result.holdout_mse < 0.02  # in units of the targets' variance (normalised targets)
 
 
-def test_scaler_is_fit_on_the_inputs() -> None:
+def test_scalers_are_fit_and_predictions_come_back_in_state_units() -> None:
     g = th.Generator().manual_seed(1)
-    state, action, delta = linear_system(400, g)
-    state = 10 * state + 3
-    model = DynamicsEnsemble(3, 2, hidden_size=16, max_epochs=1)
+    state, action, delta = linear_system(1000, g)
+    state, delta = 10 * state + 3, 50.0 * delta + 7.0
+    model = DynamicsEnsemble(3, 2, hidden_size=32, max_epochs=30)
     model.fit(state, action, delta, g)
     assert th.allclose(model.input_mean[:3], state.mean(0), atol=1e-4)
     assert th.allclose(model.input_std[:3], state.std(0), rtol=1e-4)
+    assert th.allclose(model.target_std, delta.std(0), rtol=0.1)
+    error = (model.mean_delta(state, action).mean(0) - delta).abs().mean()
+    assert error < 0.1 * delta.std(0).mean()
 
 
 def test_each_sample_is_predicted_by_one_member() -> None:
@@ -176,26 +182,10 @@ def test_weight_decay_pulls_the_weights_toward_zero() -> None:
     assert th.allclose(decayed - plain, 0.1 * weight, atol=1e-6)
 
 
-def test_targets_are_scaled_and_predictions_come_back_in_state_units() -> None:
-    g = th.Generator().manual_seed(11)
-    state, action, delta = linear_system(1000, g)
-    delta = 50.0 * delta + 7.0
-    model = DynamicsEnsemble(3, 2, hidden_size=32, max_epochs=30)
-    model.fit(state, action, delta, g)
-    assert th.allclose(model.target_std, delta.std(0), rtol=0.1)
-    error = (model.mean_delta(state, action).mean(0) - delta).abs().mean()
-    assert error < 0.1 * delta.std(0).mean()
-
-
 def ant_stream(n: int, seed: int = 0) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
     """(state, action, state change) of AntMazeU-v0 that drift as a run's data does: uniform random actions for
     the first 30%, then a noisy sinusoidal gait, then a bang-bang gait (saturated torques, as TD3 policies learn),
     whose joint-velocity changes spread over twice as wide."""
-    import gymnasium as gym
-    import numpy as np
-
-    import sb3_hrl  # noqa: F401  (registers the tasks)
-
     env = gym.make("AntMazeU-v0")
     rng = np.random.default_rng(seed)
     obs, _ = env.reset(seed=seed)
