@@ -1,12 +1,13 @@
-"""The dynamics ensemble: it fits, routes each sample to one member, and carries gradients."""
+"""The dynamics ensemble: it fits, routes each sample to one member, carries gradients, and stays healthy over a
+run's warm-started rounds."""
 
 import gymnasium as gym
 import numpy as np
 import pytest
 import torch as th
 
-from sb3_hrl.benchmark.dispatch import DispatchCounter
 import sb3_hrl  # noqa: F401  (registers the tasks)
+from sb3_hrl.benchmark.dispatch import DispatchCounter
 from sb3_hrl.dynamics import DynamicsEnsemble, holdout_slots
 
 
