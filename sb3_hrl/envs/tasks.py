@@ -404,7 +404,7 @@ ANT_MAZE_U = MazeSpec(
 )
 
 # The papers' low-level sigma of 1.0 is 1/30 of the rllab ant's +-30 action range; gymnasium's ant acts in +-1
-# (gear 150), so the same share of the range is 0.033.
+# (the maze ant at gear 30, the rllab torque), so the same share of the range is 0.033.
 ANT = Hyperparams(low_noise_sigma=0.033)
 # The reference code's target-policy noise N(0, 0.2) clipped to 0.5 is in raw units: on the mazes' subgoals
 # (+-10) that is 0.02 / 0.05 of the normalised range, and on the ant's torques (the rllab ant's +-30, gear 1;
