@@ -25,10 +25,10 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
+from sb3_hrl import gcmr
 from sb3_hrl.adjacency import AdjacencyMemory, AdjacencyNetwork, fit_adjacency
 from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, SegmentRecorder, StepBatch
 from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
-from sb3_hrl import gcmr
 from sb3_hrl.dynamics import DynamicsEnsemble
 from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_MODEL_KWARGS, DYNAMICS_TARGETS
 from sb3_hrl.goals import SubgoalScheme
@@ -180,12 +180,12 @@ class HierarchicalTD3(TD3):
         ``n_members`` (5), ``hidden_size`` (256), ``learning_rate`` (5e-3), ``batch_size`` (512), ``max_epochs``
         (50), ``max_updates`` (1000 Adam steps per round; ``None``: unbounded, the reference), ``holdout_fraction``
         (0.2), ``eval_every`` (1), ``patience`` (5), ``stop_metric`` (``"nll"``; the reference's
-        ``"weighted_mse"``), ``weight_decay`` (5e-5), ``normalize_targets``
-        (True); and of its data: ``target`` (``"one_step"``: (s_t, a_t) -> s_(t+1) - s_t from the low-level
-        buffer; ``"segment"``: the reference code's (s_t, a_t) -> s_(t+c) - s_t from the high-level buffer,
-        first action only), ``recent_samples`` (10,000) and ``max_samples`` (50,000): past ``max_samples`` rows,
-        a round uses the latest ``recent_samples`` plus ``max_samples`` drawn at random. Rows are held out by
-        buffer slot, the same slots in every round.
+        ``"weighted_mse"``), ``weight_decay`` (5e-5), ``normalize_targets`` (True), ``sample_noise``
+        (``"gaussian"``; the reference's ``"uniform"``); and of its data: ``target`` (``"one_step"``: (s_t, a_t)
+        -> s_(t+1) - s_t from the low-level buffer; ``"segment"``: the reference code's (s_t, a_t) -> s_(t+c) -
+        s_t from the high-level buffer, first action only), ``recent_samples`` (10,000) and ``max_samples``
+        (50,000): past ``max_samples`` rows, a round uses the latest ``recent_samples`` plus ``max_samples`` drawn
+        at random. Rows are held out by buffer slot, the same slots in every round.
     :param dynamics_start_step: First env step at which the dynamics model is trained.
     :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
     :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
@@ -762,6 +762,7 @@ class HierarchicalTD3(TD3):
         return value
 
     def _update_targets(self, level: LevelNetworks) -> None:
+        """Soft update of the level's target critic and target actor."""
         polyak_update(level.critic.parameters(), level.critic_target.parameters(), self.tau)
         polyak_update(level.actor.parameters(), level.actor_target.parameters(), self.tau)
 
