@@ -222,6 +222,23 @@ class HierarchicalReplayBuffer:
         self.segment_len = segment_len
 
     @property
+    def layout(self) -> dict[str, int]:
+        """What a model and its buffers must agree on: c and the sizes of the stored rows (the number of envs
+        is not among them: rows are stored one per env step, whichever env they came from)."""
+        low = self.low.ring.data
+        return {
+            "subgoal_freq": self.segment_len,
+            "observation size": low["observation"].shape[1],
+            "goal size": low["achieved_goal"].shape[1],
+            "action size": low["action"].shape[1],
+        }
+
+    def mismatch(self, other: HierarchicalReplayBuffer) -> dict[str, tuple[int, int]]:
+        """The entries of :attr:`layout` that differ, as (this buffer's, the other's)."""
+        mine, theirs = self.layout, other.layout
+        return {key: (mine[key], theirs[key]) for key in mine if mine[key] != theirs[key]}
+
+    @property
     def device(self) -> th.device:
         return self.low.ring.device
 

@@ -17,6 +17,8 @@ import torch as th
 from torch import nn
 from torch.nn import functional as F
 
+from sb3_hrl.arguments import accepts_integral_floats
+
 MAX_LOGVAR = 0.5
 MIN_LOGVAR = -10.0
 """Soft bounds of the predicted log-variance (the reference's values), in the units of the scaled targets."""
@@ -137,6 +139,7 @@ class DynamicsEnsemble(nn.Module):
     :param sample_noise: ``"gaussian"`` or ``"uniform"`` (the reference's one-sided noise, see ``SAMPLE_NOISES``).
     """
 
+    @accepts_integral_floats("dynamics_kwargs[{!r}]")
     def __init__(
         self,
         state_dim: int,

@@ -15,6 +15,7 @@ from typing import Any
 import torch as th
 from stable_baselines3.common.logger import Logger
 
+from sb3_hrl.arguments import integer_parameters
 from sb3_hrl.buffers import HierarchicalReplayBuffer
 from sb3_hrl.dynamics import DynamicsEnsemble, DynamicsFit, holdout_slots
 
@@ -23,6 +24,10 @@ DYNAMICS_MODEL_KWARGS = tuple(inspect.signature(DynamicsEnsemble).parameters)[2:
 DYNAMICS_DATA_DEFAULTS: dict[str, Any] = {"target": "one_step", "recent_samples": 10_000, "max_samples": 50_000}
 """How a round's training rows are chosen (see :func:`training_rows`)."""
 DYNAMICS_TARGETS = ("one_step", "segment")
+DYNAMICS_INTEGER_KWARGS = integer_parameters(DynamicsEnsemble.__init__) + tuple(
+    key for key, value in DYNAMICS_DATA_DEFAULTS.items() if isinstance(value, int)
+)
+"""The ``dynamics_kwargs`` keys that are counts (an integral float such as ``1e4`` is taken as that integer)."""
 HEALTH_COLUMNS = ("step", "holdout_nll", "calibration", "logvar_at_bound", "weight_norm", "holdout_mse", "epochs", "updates")
 """One row per training round in ``HierarchicalTD3.dynamics_history`` (and the learning benchmark's
 ``<run>_dynamics.csv``)."""

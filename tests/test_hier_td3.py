@@ -333,19 +333,39 @@ class _NaNObservationEnv(PlaneGoalEnv):
         return obs, reward, terminated, truncated, info
 
 
+def test_non_finite_env_values_stop_collection_before_anything_is_stored() -> None:
+    for env, key in ((_NaNRewardEnv(), "reward"), (_NaNObservationEnv(), "observation")):
+        for mode in ("raise", "skip"):
+            model = HierarchicalTD3("MultiInputPolicy", env, learning_starts=5, on_non_finite=mode, **SMALL)
+            with pytest.raises(FloatingPointError, match=f"non-finite '{key}' \\(envs \\[0\\]\\).*nothing was stored"):
+                model.learn(400)
+            stored = len(model.replay_buffer.low)
+            assert stored == model.num_timesteps - 1 < 20
+            rows = model.replay_buffer.high.ring.data["reward"][: len(model.replay_buffer.high)]
+            assert th.isfinite(rows).all()
+
+
+def _poison_high_rewards(model: HierarchicalTD3) -> None:
+    """A NaN that reaches a loss (as a diverged network would produce), past the env's checks."""
+    model.replay_buffer.high.ring.data["reward"][:] = float("nan")
+
+
 def test_non_finite_values_stop_training_with_a_message_and_untouched_weights() -> None:
-    model = HierarchicalTD3("MultiInputPolicy", _NaNRewardEnv(), learning_starts=5, high_train_freq=1, **SMALL)
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), learning_starts=5, high_train_freq=1, **SMALL)
+    model.learn(30)
+    _poison_high_rewards(model)
+    weights = [p.clone() for p in model.policy.high.critic.parameters()]
     with pytest.raises(FloatingPointError, match="high_critic_loss is nan") as error:
-        model.learn(400)
+        model.learn(10, reset_num_timesteps=False)
     assert "previous step" in str(error.value)
-    assert all(th.isfinite(p).all() for p in model.policy.parameters())
-    with pytest.raises(FloatingPointError, match="non-finite 'observation'"):
-        HierarchicalTD3("MultiInputPolicy", _NaNObservationEnv(), **SMALL).learn(20)
+    assert all(th.equal(a, b) for a, b in zip(weights, model.policy.high.critic.parameters()))
 
 
 def test_skip_mode_skips_non_finite_updates_and_keeps_training() -> None:
-    model = HierarchicalTD3("MultiInputPolicy", _NaNRewardEnv(), learning_starts=5, high_train_freq=1, on_non_finite="skip", **SMALL)
-    model.learn(100)
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), learning_starts=5, high_train_freq=1, on_non_finite="skip", **SMALL)
+    model.learn(30)
+    _poison_high_rewards(model)
+    model.learn(20, reset_num_timesteps=False)
     assert model._n_skipped_updates > 0 and model.logger.name_to_value["train/skipped_updates"] == model._n_skipped_updates
     assert all(th.isfinite(p).all() for p in model.policy.parameters())
     assert np.isfinite(model.logger.name_to_value["train/low_critic_loss"])  # the low level's reward is intrinsic

@@ -6,7 +6,6 @@ import functools
 import inspect
 import io
 import math
-import os
 import pathlib
 import warnings
 from collections import deque
@@ -26,14 +25,16 @@ from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
 from sb3_hrl import gcmr
+from sb3_hrl.arguments import accepts_integral_floats, integer_parameters, integral_arguments
 from sb3_hrl.adjacency import AdjacencyMemory, AdjacencyNetwork, fit_adjacency
 from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, SegmentRecorder, StepBatch
 from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
 from sb3_hrl.dynamics import DynamicsEnsemble
-from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_MODEL_KWARGS, DYNAMICS_TARGETS
+from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_INTEGER_KWARGS, DYNAMICS_MODEL_KWARGS, DYNAMICS_TARGETS
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
+from sb3_hrl.hier_td3.save_util import POLICY_STATE_DICTS, auxiliary_networks, check_saved_model, readable_copy, write_atomically
 from sb3_hrl.landmarks import LandmarkGraph, NoveltyQueue, RandomNetworkDistillation, select_coverage_landmarks
 from sb3_hrl.losses import (
     PLANNING_CHUNK_ROWS,
@@ -44,7 +45,7 @@ from sb3_hrl.losses import (
     reward_lipschitz_bound,
     rollout_planning_loss,
 )
-from sb3_hrl.relabel import CORRECTIONS, MODEL_CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
+from sb3_hrl.relabel import CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
 
 SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 
@@ -208,6 +209,7 @@ class HierarchicalTD3(TD3):
     policy: HierarchicalPolicy
     replay_buffer: HierarchicalReplayBuffer  # type: ignore[assignment]
 
+    @accepts_integral_floats()
     def __init__(
         self,
         policy: str | type[HierarchicalPolicy],
@@ -367,7 +369,7 @@ class HierarchicalTD3(TD3):
                 f"dynamics_kwargs must be a dict, got {type(dynamics_kwargs).__name__} {dynamics_kwargs!r} (in a zoo "
                 "YAML file write it as a mapping, e.g. 'dynamics_kwargs: {hidden_size: 256}', not as a string)."
             )
-        self.dynamics_kwargs = dict(dynamics_kwargs or {})
+        self.dynamics_kwargs = integral_arguments(DYNAMICS_INTEGER_KWARGS, dict(dynamics_kwargs or {}), "dynamics_kwargs[{!r}]")
         self.dynamics_start_step = dynamics_start_step
         self.dynamics_train_freq = dynamics_train_freq
         self.gcmr_start_step = gcmr_start_step
@@ -674,12 +676,12 @@ class HierarchicalTD3(TD3):
         """Write the low-level step, advance each env's segment and close finished segments."""
         last = self._last_obs
         next_obs = {key: value.copy() for key, value in new_obs.items()}
-        for key, value in next_obs.items():
+        for key, value in {**next_obs, "reward": reward}.items():
             if not np.all(np.isfinite(value)):
                 envs = np.flatnonzero(~np.isfinite(value).reshape(len(value), -1).all(axis=1)).tolist()
                 raise FloatingPointError(
                     f"The env returned a non-finite '{key}' (envs {envs}) at step {self.num_timesteps}; nothing "
-                    "was stored. Fix the env (or wrap it to clip or reset such states)."
+                    "was stored. Fix the env (or wrap it to clip or reset such values)."
                 )
         for i in np.flatnonzero(dones):
             terminal_obs = infos[i].get("terminal_observation")
@@ -1105,14 +1107,7 @@ class HierarchicalTD3(TD3):
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
-        state_dicts = [
-            "policy",
-            "policy.high.actor_optimizer",
-            "policy.high.critic_optimizer",
-            "policy.low.actor_optimizer",
-            "policy.low.critic_optimizer",
-        ]
-        return state_dicts + auxiliary_networks(vars(self)), []
+        return [*POLICY_STATE_DICTS, *auxiliary_networks(vars(self))], []
 
     @classmethod
     def load(  # type: ignore[override]
@@ -1125,20 +1120,18 @@ class HierarchicalTD3(TD3):
         force_reset: bool = True,
         **kwargs: Any,
     ) -> SelfHierarchicalTD3:
-        """SB3's ``load``, after checking that the zip was saved by a HierarchicalTD3 and that ``kwargs`` keep
-        the features it was saved with (a clear error otherwise, before anything is built)."""
-        if not isinstance(path, io.BufferedIOBase):
-            data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
-            if data is None:
-                raise ValueError(f"{path} holds no model data: the file is truncated or was not written by save().")
-            policy_class = data.get("policy_class")
-            if not (isinstance(policy_class, type) and issubclass(policy_class, HierarchicalPolicy)):
-                saved_by = getattr(policy_class, "__name__", "an unknown policy")
-                raise ValueError(
-                    f"{path} was not saved by HierarchicalTD3 (its policy is {saved_by}); load it with the "
-                    "algorithm that saved it."
-                )
-            _check_features_kept(path, data, params or {}, kwargs)
+        """SB3's ``load``, after checking that the zip is a complete HierarchicalTD3 zip and that ``kwargs`` keep
+        the features it was saved with (a clear error otherwise, before anything is built). Integral floats in
+        ``kwargs`` (the zoo's ``--hyperparams`` on a resumed run) are taken as integers, as by the constructor."""
+        label = getattr(path, "name", "the file object") if isinstance(path, io.BufferedIOBase) else path
+        if isinstance(path, io.BufferedIOBase):
+            path = readable_copy(path)
+        data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
+        if isinstance(path, io.BytesIO):
+            path.seek(0)
+        defaults = {name: p.default for name, p in inspect.signature(cls.__init__).parameters.items()}
+        check_saved_model(label, data, params or {}, kwargs, defaults)
+        kwargs = integral_arguments(integer_parameters(cls.__init__), kwargs)
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
     def save(
@@ -1152,59 +1145,31 @@ class HierarchicalTD3(TD3):
         if isinstance(path, io.BufferedIOBase):
             super().save(path, exclude, include)
         else:
-            _write_atomically(path, ".zip", lambda partial: super(HierarchicalTD3, self).save(partial, exclude, include))
+            write_atomically(path, ".zip", lambda partial: super(HierarchicalTD3, self).save(partial, exclude, include))
 
     def save_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase) -> None:
         """Both levels' buffers, written through a temporary file renamed into place (see ``save``)."""
         if isinstance(path, io.BufferedIOBase):
             super().save_replay_buffer(path)
         else:
-            _write_atomically(path, ".pkl", super().save_replay_buffer)
+            write_atomically(path, ".pkl", super().save_replay_buffer)
 
     def load_replay_buffer(self, path: str | pathlib.Path | io.BufferedIOBase, truncate_last_traj: bool = True) -> None:
-        """Load both levels' buffers saved by ``save_replay_buffer``."""
+        """Load both levels' buffers saved by ``save_replay_buffer``; refused unless they fit this model."""
         buffer = load_from_pkl(path, self.verbose)
         if not isinstance(buffer, HierarchicalReplayBuffer):
             raise ValueError(
                 f"{path} holds a {type(buffer).__name__}, not a HierarchicalReplayBuffer saved by HierarchicalTD3."
             )
+        differs = buffer.mismatch(self.replay_buffer)
+        if differs:
+            found = ", ".join(f"{key} {saved} in the buffer but {ours} in this model" for key, (saved, ours) in differs.items())
+            raise ValueError(
+                f"The replay buffer {path} does not fit this model: {found}. Load a buffer saved by a model of the "
+                "same task and subgoal_freq."
+            )
         buffer.device = self.device
         self.replay_buffer = buffer
-
-
-FEATURE_SWITCHES = ("correction", "adjacency_coef", "landmark_loss", "gradient_penalty_coef", "rollout_planning_coef")
-"""The arguments that decide which auxiliary networks a model has."""
-
-
-def auxiliary_networks(settings: dict[str, Any]) -> list[str]:
-    """State dicts beyond the policy that a model with these settings trains and saves (one place decides)."""
-    names = []
-    if settings["adjacency_coef"] > 0 or settings["landmark_loss"] == "higl":
-        names += ["adjacency_network", "adjacency_optimizer"]
-    if settings["landmark_loss"] is not None:
-        names += ["rnd", "rnd.optimizer"]
-    gcmr_terms = settings["gradient_penalty_coef"] > 0 or settings["rollout_planning_coef"] > 0
-    if settings["correction"] in MODEL_CORRECTIONS or gcmr_terms:
-        names += ["dynamics", "dynamics.optimizer"]
-    return names
-
-
-def _check_features_kept(path: Any, data: dict[str, Any], params: dict[str, Any], overrides: dict[str, Any]) -> None:
-    """A zip's networks must match the features ``load(**overrides)`` would build: say which override breaks it."""
-    defaults = {name: p.default for name, p in inspect.signature(HierarchicalTD3.__init__).parameters.items()}
-    saved = {key: data.get(key, defaults[key]) for key in FEATURE_SWITCHES}
-    requested = {**saved, **{key: overrides[key] for key in FEATURE_SWITCHES if key in overrides}}
-    if auxiliary_networks(saved) != auxiliary_networks(requested):
-        changed = {key: (saved[key], requested[key]) for key in FEATURE_SWITCHES if saved[key] != requested[key]}
-        raise ValueError(
-            f"{path} was saved with {saved}, whose networks are {auxiliary_networks(saved) or 'none beyond the policy'}; "
-            f"the arguments given to load() change {', '.join(f'{k} {a!r} -> {b!r}' for k, (a, b) in changed.items())}, "
-            f"which needs {auxiliary_networks(requested) or 'none'}. Load without them (features cannot be switched "
-            "on or off at load time) and build a new model to train with other features."
-        )
-    missing = [name for name in auxiliary_networks(saved) if name not in params]
-    if missing:
-        raise ValueError(f"{path} lacks the saved state of {missing}: the file is incomplete or was edited.")
 
 
 def _contains_callback(callback: MaybeCallback, kind: type[BaseCallback]) -> bool:
@@ -1213,14 +1178,3 @@ def _contains_callback(callback: MaybeCallback, kind: type[BaseCallback]) -> boo
     if isinstance(callback, CallbackList):
         return _contains_callback(callback.callbacks, kind)
     return isinstance(callback, list) and any(_contains_callback(c, kind) for c in callback)
-
-
-def _write_atomically(path: str | pathlib.Path, suffix: str, write: Callable[[pathlib.Path], None]) -> None:
-    """Let ``write`` fill a hidden temporary file beside ``path`` (SB3 adds ``suffix`` to a bare name), then
-    rename it into place: the rename is atomic, so readers see the old file or the complete new one."""
-    final = pathlib.Path(path)
-    final = final if final.suffix else final.with_suffix(suffix)
-    partial = final.with_name(f".{final.name}.partial")
-    write(partial)
-    os.replace(partial, final)
-

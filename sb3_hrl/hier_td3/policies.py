@@ -84,7 +84,8 @@ class HierarchicalPolicy(BasePolicy):
     :param observation_space: The env's Dict space with ``observation``, ``achieved_goal``, ``desired_goal``.
     :param action_space: The env's Box action space.
     :param lr_schedule: Critic learning rate schedule (both levels).
-    :param subgoal_scheme: Relative/absolute subgoals and their range.
+    :param subgoal_scheme: Relative/absolute subgoals and their range (required; ``None`` is refused with a
+        message, for SB3's ``TD3.load``, which builds the policy without it).
     :param subgoal_freq: c, the number of low-level steps per subgoal.
     :param actor_learning_rate: Actor learning rate (both levels).
     :param net_arch: Hidden sizes of every actor and critic, or ``dict(high=[...], low=[...])``.
@@ -100,7 +101,7 @@ class HierarchicalPolicy(BasePolicy):
         observation_space: spaces.Dict,
         action_space: spaces.Box,
         lr_schedule: Schedule,
-        subgoal_scheme: SubgoalScheme,
+        subgoal_scheme: SubgoalScheme | None = None,
         subgoal_freq: int = 10,
         actor_learning_rate: float = 1e-4,
         net_arch: list[int] | dict[str, list[int]] | None = None,
@@ -110,6 +111,12 @@ class HierarchicalPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         critic_weight_decay: float = 0.0,
     ) -> None:
+        if subgoal_scheme is None:
+            # SB3's TD3.load on a HierarchicalTD3 zip builds the policy without the scheme HierarchicalTD3 passes.
+            raise ValueError(
+                "HierarchicalPolicy needs the subgoal_scheme that HierarchicalTD3 builds from the env: a model saved "
+                "by HierarchicalTD3 loads with sb3_hrl.HierarchicalTD3.load(path), not with SB3's TD3.load."
+            )
         super().__init__(observation_space, action_space, squash_output=True)
         net_arch = [300, 300] if net_arch is None else net_arch
         arch = net_arch if isinstance(net_arch, dict) else {"high": net_arch, "low": net_arch}
@@ -202,11 +209,18 @@ class HierarchicalPolicy(BasePolicy):
             prev_ag = ag
         else:
             state = HierarchicalState(*state)
+            if np.size(state.steps) != n:
+                raise ValueError(
+                    f"predict got a state for {np.size(state.steps)} env(s) but observations of {n}: pass the state "
+                    "returned for these envs, or state=None to start new subgoals."
+                )
             held = th.as_tensor(state.subgoal, device=self.device, dtype=th.float32)
             steps = np.asarray(state.steps, dtype=np.int64)
             prev_ag = th.as_tensor(state.achieved_goal, device=self.device, dtype=th.float32)
         decide = steps >= self.subgoal_freq
         if episode_start is not None:
+            if np.size(episode_start) != n:
+                raise ValueError(f"predict got episode_start for {np.size(episode_start)} env(s) but observations of {n}.")
             decide |= np.asarray(episode_start, dtype=bool).reshape(n)
         with th.no_grad():
             subgoal = self.subgoal_scheme.transition(held, prev_ag, ag)
