@@ -2,7 +2,9 @@
 # term ||sg_pseudo - (ag + sg)||^2.
 # Runs the landmark graph's low-level values (graph edges and landmark selection) in bfloat16 under torch
 # autocast: about 2x faster landmark work where matmuls have bf16 units (CPUs with AMX or AVX512-BF16,
-# recent GPUs); the graph's pruning, shortest paths and every loss stay float32.
+# recent GPUs), several times slower where they have not; the graph's pruning, shortest paths and every
+# loss stay float32. Kept to reproduce the runs made with it: aclg.yml's default 'auto' takes bf16 where
+# it is native and float32 elsewhere.
 # Select with: python -m rl_zoo3.train --algo hier_td3 --env AntMazeU-v0 -conf hyperparams/aclg_bf16.yml
 # Per-task values: sb3_hrl/envs/tasks.py (TASKS); per-method values: sb3_hrl/presets.py (METHODS).
 # The zoo evaluates every 25k steps over 5 episodes by default; the papers evaluate every 5k steps

@@ -2,7 +2,9 @@
 # gradient penalty and one-step rollout planning.
 # Runs the landmark graph's values and GCMR's extra terms (relabel candidates, gradient penalty, planning)
 # in bfloat16 under torch autocast: 1.5-2x faster where matmuls have bf16 units (CPUs with AMX, recent
-# GPUs); the TD losses and the optimiser steps stay float32.
+# GPUs), several times slower where they have not; the TD losses and the optimiser steps stay float32.
+# Kept to reproduce the runs made with it: aclg_gcmr.yml's default 'auto' takes bf16 where it is native
+# and float32 elsewhere.
 # Select with: python -m rl_zoo3.train --algo hier_td3 --env AntMazeU-v0 -conf hyperparams/aclg_gcmr_bf16.yml
 # Per-task values: sb3_hrl/envs/tasks.py (TASKS); per-method values: sb3_hrl/presets.py (METHODS).
 # The zoo evaluates every 25k steps over 5 episodes by default; the papers evaluate every 5k steps

@@ -132,20 +132,24 @@ PRESETS: dict[str, str] = {
     "hier_td3": "aclg_gcmr",
 }
 
-# How a preset runs its method, where that is not the method's default: settings of the arithmetic, not of
-# what is computed. Applied over every task's block.
+# How a preset runs its method, where that is not the method's default ("auto" precisions): settings of the
+# arithmetic, not of what is computed. Applied over every task's block.
 BF16 = {"gcmr_precision": "bfloat16", "landmark_precision": "bfloat16"}
 RUN_SETTINGS: dict[str, tuple[str, Mapping[str, Any]]] = {
     "aclg_bf16": (
         "Runs the landmark graph's low-level values (graph edges and landmark selection) in bfloat16 under torch\n"
         "autocast: about 2x faster landmark work where matmuls have bf16 units (CPUs with AMX or AVX512-BF16,\n"
-        "recent GPUs); the graph's pruning, shortest paths and every loss stay float32.",
+        "recent GPUs), several times slower where they have not; the graph's pruning, shortest paths and every\n"
+        "loss stay float32. Kept to reproduce the runs made with it: aclg.yml's default 'auto' takes bf16 where\n"
+        "it is native and float32 elsewhere.",
         {"landmark_precision": "bfloat16"},
     ),
     "aclg_gcmr_bf16": (
         "Runs the landmark graph's values and GCMR's extra terms (relabel candidates, gradient penalty, planning)\n"
         "in bfloat16 under torch autocast: 1.5-2x faster where matmuls have bf16 units (CPUs with AMX, recent\n"
-        "GPUs); the TD losses and the optimiser steps stay float32.",
+        "GPUs), several times slower where they have not; the TD losses and the optimiser steps stay float32.\n"
+        "Kept to reproduce the runs made with it: aclg_gcmr.yml's default 'auto' takes bf16 where it is native\n"
+        "and float32 elsewhere.",
         BF16,
     ),
 }

@@ -261,7 +261,7 @@ def test_bfloat16_landmark_values_stay_close_to_float32_and_build_a_float32_grap
     obs, ag = graph.landmark_obs, graph.landmark_ag
     with th.no_grad():
         reduced = model.landmark_value(obs, ag, ag.flip(0))
-        model.landmark_precision = "float32"
+        model.precisions["landmark_precision"] = "float32"
         full = model.landmark_value(obs, ag, ag.flip(0))
     assert reduced.dtype == th.float32
     assert not th.equal(reduced, full)  # the autocast took effect

@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import csv
 import hashlib
+import inspect
 import json
 import math
 import os
@@ -44,6 +45,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import warnings
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -53,8 +55,9 @@ from typing import Any
 
 import numpy as np
 
+from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, read_block
 from sb3_hrl.gcmr import HEALTH_COLUMNS
-from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config
+from sb3_hrl.precision import bf16_capability, resolve_precisions
 from zoo_plugin.patches import FLUSH_DENORMAL_ENV
 
 DEFAULT_CONFIGS = ("hiro", "aclg", "aclg_gcmr", "td3_her")
@@ -255,6 +258,29 @@ def write_atomically(path: Path, text: str) -> None:
     os.replace(partial, path)
 
 
+PRECISION_KEYS = ("precisions", "bf16")
+"""What each segment records of its machine's precision (see :func:`precisions_here`)."""
+
+
+def precisions_here(run: Run, device: str) -> dict[str, Any]:
+    """The precisions a hier_td3 run's preset resolves to on this machine and the device's bf16 capability: the
+    zoo process that trains the segment runs here, with the same torch."""
+    if run.config.algo != "hier_td3":
+        return {}
+    from stable_baselines3.common.utils import get_device
+
+    from sb3_hrl import HierarchicalTD3
+
+    defaults = inspect.signature(HierarchicalTD3.__init__).parameters
+    block = read_block(run.config.path, run.env_id)
+    settings = {name: block.get(name, defaults[name].default) for name in ("gcmr_precision", "landmark_precision")}
+    torch_device = get_device(device)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the zoo process warns about an emulated bf16 itself
+        precisions = resolve_precisions(settings, torch_device)
+    return {"precisions": precisions, "bf16": bf16_capability(torch_device)}
+
+
 def protocol(run: Run, schedule: Schedule) -> dict[str, Any]:
     """What a run's checkpoints must share with this call to be resumed: task, seed, preset, evaluation."""
     return {
@@ -440,6 +466,7 @@ def train(
                 "zoo_command": shlex.join(command),
                 # The zoo inherits this environment; the flag changes the CPU's arithmetic (zoo_plugin.patches).
                 "flush_denormal": os.environ.get(FLUSH_DENORMAL_ENV) == "1",
+                **precisions_here(run, device),
                 "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             }
         )
@@ -468,11 +495,14 @@ def train(
         "config_file": str(run.config.path.resolve()),
         "zoo_command": chain[0]["zoo_command"],
         "flush_denormal": chain[0].get("flush_denormal", False),  # segments recorded before the flag lack it
+        # Recorded with each segment since "auto" precisions: what the machine that ran it resolved them to.
+        **{key: chain[0][key] for key in PRECISION_KEYS if key in chain[0]},
         # Each resume: the step it continued from, the checkpoint (under zoo_logs/<run>/) and the zoo command.
         "resumed": [
             {
                 "step": s["start_step"], "checkpoint": s["resumed_from"], "zoo_command": s["zoo_command"],
                 "flush_denormal": s.get("flush_denormal", False),
+                **{key: s[key] for key in PRECISION_KEYS if key in s},
             }
             for s in chain[1:]
         ],

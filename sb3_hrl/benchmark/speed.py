@@ -42,6 +42,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides
 from sb3_hrl.benchmark.dispatch import DispatchCounter, op_overhead
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, matmul_rate, td3_step_flops
+from sb3_hrl.precision import bf16_capability
 from sb3_hrl.relabel import MODEL_CORRECTIONS
 
 DEFAULT_CONFIGS = ("td3", "hiro", "aclg", "gcmr", "aclg_gcmr")
@@ -207,8 +208,10 @@ def features_on(model: Any) -> dict[str, Any]:
     return state
 
 
-def reduced_precision(model: Any) -> list[str]:
-    """The precision arguments below float32 that change a computation of this model (``[]`` for SB3's TD3)."""
+def model_precisions(model: Any) -> dict[str, str]:
+    """The precision each precision argument of this model resolved to, for the computations it runs (``{}``
+    for SB3's TD3): GCMR's where it corrects with networks or has a dynamics model, the landmarks' where it
+    plans with landmarks."""
     # The relabeling runs under gcmr_precision whatever the correction, as do the GCMR terms; "none" and "hac"
     # evaluate no network.
     corrects_with_networks = getattr(model, "correction", "none") in ("hiro", *MODEL_CORRECTIONS)
@@ -216,7 +219,12 @@ def reduced_precision(model: Any) -> list[str]:
         "gcmr_precision": corrects_with_networks or getattr(model, "dynamics", None) is not None,
         "landmark_precision": getattr(model, "landmark_loss", None) is not None,
     }
-    return [name for name, used in in_use.items() if used and getattr(model, name) != "float32"]
+    return {name: model.precisions[name] for name, used in in_use.items() if used}
+
+
+def reduced_precision(model: Any) -> list[str]:
+    """The precision arguments below float32 that change a computation of this model (``[]`` for SB3's TD3)."""
+    return [name for name, precision in model_precisions(model).items() if precision != "float32"]
 
 
 def model_flops(model: Any) -> dict[str, float]:
@@ -330,6 +338,8 @@ def measure(run: RunSpec) -> dict[str, Any]:
         "vec_env": run.vec_env,
         "gradient_steps": model.gradient_steps,
         "reduced_precision": reduced_precision(model),
+        "precisions": model_precisions(model),
+        "bf16": bf16_capability(device),
         "timed": timed_paths,
     }
 
@@ -394,6 +404,14 @@ def machine() -> dict[str, Any]:
     return info
 
 
+def bf16_note(capability: dict[str, Any]) -> str:
+    """The device's bf16 capability in words, for the table's notes."""
+    if not capability:
+        return "not recorded"
+    where = f" (torch CPU capability {capability['cpu_capability']})" if "cpu_capability" in capability else ""
+    return ("native" if capability["native_bf16"] else "not native: emulated, slower than float32") + where
+
+
 def summarise(runs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
     """Medians per configuration, and each configuration's step time over td3's within the same round."""
     by_config: dict[str, list[dict[str, Any]]] = defaultdict(list)
@@ -434,6 +452,7 @@ def summarise(runs: list[dict[str, Any]], steps: int) -> dict[str, Any]:
             "calls": repeats[-1]["calls"],
             "dispatch": dispatch_summary(repeats),
             "reduced_precision": repeats[-1].get("reduced_precision", []),
+            "precisions": repeats[-1].get("precisions", {}),
             "repeats": len(repeats),
         }
     return {"matmul_flops_per_s": rate, "configs": summary}
@@ -452,6 +471,15 @@ def dispatch_summary(repeats: list[dict[str, Any]]) -> dict[str, Any] | None:
         "syncs_per_step_total": sum(dispatch["syncs_per_step"].values()),
         "launch_floor_ms": 1000 * launches * dispatch["op_overhead_s"],
     }
+
+
+PRECISION_LABELS = {"float32": "fp32", "bfloat16": "bf16"}
+
+
+def precision_label(precisions: dict[str, str]) -> str:
+    """``fp32`` / ``bf16`` where the model's precision arguments agree, ``mixed`` where not, ``-`` without any."""
+    kinds = {PRECISION_LABELS[value] for value in precisions.values()}
+    return "-" if not kinds else kinds.pop() if len(kinds) == 1 else "mixed"
 
 
 def format_table(report: dict[str, Any]) -> str:
@@ -473,7 +501,7 @@ def format_table(report: dict[str, Any]) -> str:
     # Only the time columns some configuration spends time in.
     columns = [(title, get) for title, get in columns if any(get(s) > 0.0005 for s in configs.values())]
     header = f"{'config':<10} {'steps/s':>8} {'xTD3':>6} {'ms/step':>8} " + " ".join(f"{t:>7}" for t, _ in columns)
-    header += f" {'floor':>7} {'xfloor':>6} {'RSS MiB':>7}"
+    header += f" {'floor':>7} {'xfloor':>6} {'RSS MiB':>7} {'prec':>5}"
     counted = any(s["dispatch"] for s in configs.values())
     if counted:
         header += f" {'launch':>7} {'syncs':>6} {'lfloor':>7}"
@@ -483,6 +511,7 @@ def format_table(report: dict[str, Any]) -> str:
         row = f"{name:<10} {s['steps_per_s']:>8.1f} {ratio:>6} {s['step_ms']:>8.2f} "
         row += " ".join(f"{get(s):>7.2f}" for _, get in columns)
         row += f" {s['floor']['floor_ms']:>7.2f} {s['floor']['measured_over_floor']:>6.1f} {s['peak_rss_mb']:>7.0f}"
+        row += f" {precision_label(s.get('precisions', {})):>5}"
         if counted and s["dispatch"]:
             d = s["dispatch"]
             row += f" {d['launches_per_step_total']:>7.0f} {d['syncs_per_step_total']:>6.1f} {d['launch_floor_ms']:>7.2f}"
@@ -497,7 +526,9 @@ def format_table(report: dict[str, Any]) -> str:
         "xTD3: step time over td3's in the same round. Time columns: ms per env step; 'high' includes 'corr' and "
         "'lm-sel'. floor: FLOPs per step (without dynamics training) at the matmul rate, in ms; xfloor: "
         "(ms/step - dynamics) / floor. RSS: peak resident memory of the run's process, the "
-        f"~{statistics.median(c['rss_before_model_mb'] for c in configs.values()):.0f} MiB of the imports included.",
+        f"~{statistics.median(c['rss_before_model_mb'] for c in configs.values()):.0f} MiB of the imports included. "
+        "prec: the precision GCMR's and the landmarks' computations ran in ('-': none).",
+        f"bf16: {bf16_note(report['runs'][0].get('bf16', {}))}",
     ]
     if counted:
         overhead = statistics.median(s["dispatch"]["op_overhead_s"] for s in configs.values() if s["dispatch"])

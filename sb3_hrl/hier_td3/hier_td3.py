@@ -45,6 +45,7 @@ from sb3_hrl.losses import (
     reward_lipschitz_bound,
     rollout_planning_loss,
 )
+from sb3_hrl.precision import PRECISION_CHOICES, PRECISIONS, resolve_precisions
 from sb3_hrl.relabel import CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
 
 SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
@@ -52,8 +53,6 @@ SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 CRITIC_LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
 TARGET_UPDATES = ("actor", "critic")
-PRECISIONS = {"float32": None, "bfloat16": th.bfloat16}
-"""The autocast dtype of each ``gcmr_precision`` / ``landmark_precision`` (``None``: no autocast)."""
 
 
 def check_goal_env_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
@@ -191,14 +190,16 @@ class HierarchicalTD3(TD3):
     :param dynamics_train_freq: Env steps between training rounds of the dynamics model.
     :param gcmr_start_step: The penalty and the planning term switch on from this env step, once the model
         has been trained (``correction="model"`` uses the model as soon as it is trained).
-    :param gcmr_precision: ``"float32"``, or ``"bfloat16"`` to run GCMR's large extra computations (the
-        relabeling's candidate evaluation, model rollouts or HIRO's low-actor log-likelihoods, the gradient
-        penalty and the planning term) under torch autocast: 2-3x faster
-        on CPUs with bf16 matmuls and on recent GPUs, at bf16's ~3 significant digits in those terms. The TD
+    :param gcmr_precision: ``"auto"``, ``"float32"`` or ``"bfloat16"``: the precision of GCMR's large extra
+        computations (the relabeling's candidate evaluation, model rollouts or HIRO's low-actor log-likelihoods,
+        the gradient penalty and the planning term), run under torch autocast in bf16: 2-3x faster where the
+        device multiplies bf16 natively, at bf16's ~3 significant digits in those terms, and several times
+        slower where it does not. ``"auto"`` picks bf16 only where it is native (see ``sb3_hrl.precision``) and
+        is resolved again on the machine that loads a zip; an explicit ``"bfloat16"`` elsewhere warns. The TD
         losses and the optimiser steps stay in float32.
-    :param landmark_precision: ``"float32"``, or ``"bfloat16"`` to evaluate the landmark graph's low-level values
-        (its rebuild and the per-sample planning, the largest cost of an ACLG step) under torch autocast: about
-        2.5x faster on CPUs with bf16 matmuls, at ~3 significant digits in the edge values, so near-tied
+    :param landmark_precision: ``"auto"``, ``"float32"`` or ``"bfloat16"`` (as ``gcmr_precision``) for the
+        landmark graph's low-level values (its rebuild and the per-sample planning, the largest cost of an ACLG
+        step): about 2.5x faster in native bf16, at ~3 significant digits in the edge values, so near-tied
         landmarks may be chosen differently. The values are returned, pruned and closed in float32.
     :param on_non_finite: What a NaN or inf loss does: ``"raise"`` stops training with a FloatingPointError
         naming the loss (the weights stay those of the previous step); ``"skip"`` skips that update (a relabeling
@@ -281,8 +282,8 @@ class HierarchicalTD3(TD3):
         dynamics_train_freq: int = 2000,
         gcmr_start_step: int = 20_000,
         on_non_finite: str = "raise",
-        gcmr_precision: str = "float32",
-        landmark_precision: str = "float32",
+        gcmr_precision: str = "auto",
+        landmark_precision: str = "auto",
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -394,8 +395,8 @@ class HierarchicalTD3(TD3):
         if self.correction not in CORRECTIONS:
             raise ValueError(f"Unknown correction={self.correction!r}: use one of {tuple(CORRECTIONS)}.")
         for name in ("gcmr_precision", "landmark_precision"):
-            if getattr(self, name) not in PRECISIONS:
-                raise ValueError(f"Unknown {name}={getattr(self, name)!r}: use one of {tuple(PRECISIONS)}.")
+            if getattr(self, name) not in PRECISION_CHOICES:
+                raise ValueError(f"Unknown {name}={getattr(self, name)!r}: use one of {PRECISION_CHOICES}.")
         if self.on_non_finite not in ("raise", "skip"):
             raise ValueError(f"Unknown on_non_finite={self.on_non_finite!r}: use 'raise' or 'skip'.")
         if self.soft_relabel_norm not in SOFT_RELABEL_NORMS:
@@ -482,6 +483,9 @@ class HierarchicalTD3(TD3):
         self._check_config()
         self._setup_lr_schedule()
         self._convert_train_freq()
+        self.precisions = resolve_precisions(
+            {"gcmr_precision": self.gcmr_precision, "landmark_precision": self.landmark_precision}, self.device
+        )
         self.set_random_seed(self.seed)
         self._generator = th.Generator(device="cpu")
         if self.seed is None:
@@ -523,14 +527,14 @@ class HierarchicalTD3(TD3):
         """Whether a GCMR component (or the foresight correction) needs the dynamics model."""
         return "dynamics" in auxiliary_networks(vars(self))
 
-    def _autocast(self, precision: str) -> th.autocast:
-        """Torch autocast at ``precision`` (a key of :data:`PRECISIONS`) on the model's device."""
-        dtype = PRECISIONS[precision]
+    def _autocast(self, setting: str) -> th.autocast:
+        """Torch autocast at the precision ``setting`` resolved to on this model's device (see ``precisions``)."""
+        dtype = PRECISIONS[self.precisions[setting]]
         return th.autocast(self.device.type, dtype=dtype or th.float32, enabled=dtype is not None)
 
     def _gcmr_autocast(self) -> th.autocast:
         """The precision of GCMR's large extra computations (``gcmr_precision``)."""
-        return self._autocast(self.gcmr_precision)
+        return self._autocast("gcmr_precision")
 
     @property
     def gcmr_active(self) -> bool:
@@ -595,6 +599,7 @@ class HierarchicalTD3(TD3):
                 self.adjacency_memory.restart_trajectories(n_envs)
             self._subgoal_distances: deque[float] = deque(maxlen=self._stats_window_size * 100)
         self._warn_late_starts()
+        self.logger.log(f"HierarchicalTD3 precisions on {self.device}: {self.precisions}")
         return result
 
     def _warn_late_starts(self) -> None:
@@ -960,7 +965,7 @@ class HierarchicalTD3(TD3):
 
     def landmark_value(self, observation: th.Tensor, achieved_goal: th.Tensor, target: th.Tensor) -> th.Tensor:
         """:meth:`low_level_value` at ``landmark_precision``, returned in float32: the landmark graph's edges."""
-        with self._autocast(self.landmark_precision):
+        with self._autocast("landmark_precision"):
             return self.low_level_value(observation, achieved_goal, target).float()
 
     def _high_actor_step(self, batch: SegmentBatch, inputs: th.Tensor) -> dict[str, float]:
@@ -1104,6 +1109,7 @@ class HierarchicalTD3(TD3):
             "_dims",
             "_low_noise_unit",
             "_subgoal_distances",
+            "precisions",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
