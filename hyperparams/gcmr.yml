@@ -9,7 +9,7 @@
 PointMazeU-v0:
   n_timesteps: 500000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -49,7 +49,7 @@ PointMazeU-v0:
 AntMazeU-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -89,7 +89,7 @@ AntMazeU-v0:
 AntMazeUDense-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -129,7 +129,7 @@ AntMazeUDense-v0:
 AntMazeW-v0:
   n_timesteps: 600000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -208,7 +208,7 @@ AntMazeBottleneck-v0:
 AntMazeLargeU-v0:
   n_timesteps: 1200000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -248,7 +248,7 @@ AntMazeLargeU-v0:
 AntMazeStochasticU-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000

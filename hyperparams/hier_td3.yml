@@ -9,7 +9,7 @@
 PointMazeU-v0:
   n_timesteps: 500000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -64,7 +64,7 @@ PointMazeU-v0:
 AntMazeU-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -119,7 +119,7 @@ AntMazeU-v0:
 AntMazeUDense-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -174,7 +174,7 @@ AntMazeUDense-v0:
 AntMazeW-v0:
   n_timesteps: 600000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -283,7 +283,7 @@ AntMazeBottleneck-v0:
 AntMazeLargeU-v0:
   n_timesteps: 1200000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -338,7 +338,7 @@ AntMazeLargeU-v0:
 AntMazeStochasticU-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000

@@ -9,7 +9,7 @@
 PointMazeU-v0:
   n_timesteps: 500000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -54,7 +54,7 @@ PointMazeU-v0:
 AntMazeU-v0:
   n_timesteps: 1000000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -99,7 +99,7 @@ AntMazeU-v0:
 AntMazeUDense-v0:
   n_timesteps: 1000000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -144,7 +144,7 @@ AntMazeUDense-v0:
 AntMazeW-v0:
   n_timesteps: 1000000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -233,7 +233,7 @@ AntMazeBottleneck-v0:
 AntMazeLargeU-v0:
   n_timesteps: 1200000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -278,7 +278,7 @@ AntMazeLargeU-v0:
 AntMazeStochasticU-v0:
   n_timesteps: 1000000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000

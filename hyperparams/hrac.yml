@@ -9,7 +9,7 @@
 PointMazeU-v0:
   n_timesteps: 500000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -44,7 +44,7 @@ PointMazeU-v0:
 AntMazeU-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -79,7 +79,7 @@ AntMazeU-v0:
 AntMazeUDense-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -114,7 +114,7 @@ AntMazeUDense-v0:
 AntMazeW-v0:
   n_timesteps: 600000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -183,7 +183,7 @@ AntMazeBottleneck-v0:
 AntMazeLargeU-v0:
   n_timesteps: 1200000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000
@@ -218,7 +218,7 @@ AntMazeLargeU-v0:
 AntMazeStochasticU-v0:
   n_timesteps: 700000
   policy: 'MultiInputPolicy'
-  env_wrapper: ['sb3_contrib.common.wrappers.TimeFeatureWrapper']
+  env_wrapper: ['sb3_hrl.envs.wrappers.TimeFeatureWrapper']
   learning_rate: 0.001
   actor_learning_rate: 0.0001
   buffer_size: 200000

@@ -26,11 +26,11 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.image import imsave
 from matplotlib.patches import Circle, Rectangle
-from sb3_contrib.common.wrappers import TimeFeatureWrapper
 from stable_baselines3.common.logger import Logger
 
 from sb3_hrl.envs.base import GoalTaskEnv
 from sb3_hrl.envs.tasks import TASKS, MazeSpec
+from sb3_hrl.envs.wrappers import TimeFeatureWrapper
 from sb3_hrl.hier_td3 import HierarchicalTD3
 from sb3_hrl.landmarks import LandmarkGraph, ValueFn, prune_edges
 
@@ -135,11 +135,9 @@ def model_env(model: HierarchicalTD3, env_id: str) -> gym.Env:
 
     :raises ValueError: When the model's observation space is not the env's, with or without the clock feature.
     """
-    # Importing sb3_hrl registered the ids. No passive checker: TimeFeatureWrapper widens a Dict space in place,
-    # so the checker below it would compare the inner observation with the widened space and warn.
-    env = gym.make(env_id, evaluate=True, disable_env_checker=True)
+    env = gym.make(env_id, evaluate=True)  # importing sb3_hrl registered the ids
     if env.observation_space != model.observation_space:
-        # The zoo presets add sb3-contrib's clock feature to the observation.
+        # The zoo presets add the clock feature to the observation.
         env = TimeFeatureWrapper(env)
     if env.observation_space != model.observation_space:
         env.close()

@@ -21,7 +21,7 @@ from typing import Any
 from sb3_hrl.envs.tasks import TASKS, Hyperparams, Task
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
-TIME_FEATURE_WRAPPER = "sb3_contrib.common.wrappers.TimeFeatureWrapper"
+TIME_FEATURE_WRAPPER = "sb3_hrl.envs.wrappers.TimeFeatureWrapper"
 
 # The GCMR components as the paper and the scripts run them: model-based correction (m-OPC) with the soft
 # relabel normalised over the whole batch (the paper's delta_sg values were tuned with it), the gradient

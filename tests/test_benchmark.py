@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import shlex
+import sys
 import zipfile
 from pathlib import Path
 
@@ -250,8 +251,12 @@ def test_learn_trains_then_skips(tmp_path: Path) -> None:
     csv_path = tmp_path / f"{ENV_ID}_hiro_seed0.csv"
     lines = csv_path.read_text().splitlines()
     assert lines[0] == ",".join(CSV_COLUMNS) and [line.split(",")[0] for line in lines[1:]] == ["500", "1000"]
-    meta = json.loads((tmp_path / f"{ENV_ID}_hiro_seed0.json").read_text())
-    assert "rl_zoo3.train --algo hier_td3" in meta["zoo_command"]
+    meta_text = (tmp_path / f"{ENV_ID}_hiro_seed0.json").read_text()
+    meta = json.loads(meta_text)
+    assert meta["zoo_command"].startswith("python -m rl_zoo3.train --algo hier_td3")
+    assert "-conf hyperparams/hiro.yml" in meta["zoo_command"] and "-f zoo_logs/PointMazeU-v0_hiro_seed0" in meta["zoo_command"]
+    assert str(tmp_path) not in meta_text and sys.executable not in meta_text  # readable on another machine
+    assert meta["precisions"] == {"gcmr_precision": "float32", "landmark_precision": "float32"} or meta["bf16"]["native_bf16"]
     assert (tmp_path / f"{ENV_ID}_success_rate.png").is_file()
     mtime = csv_path.stat().st_mtime_ns
     assert main(args) == 0

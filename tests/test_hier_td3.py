@@ -434,7 +434,7 @@ def test_a_fixed_seed_gives_identical_losses_with_every_feature_on_a_mujoco_task
     """ACLG+GCMR on PointMazeU-v0 (MuJoCo, TimeFeatureWrapper) with the graph, the adjacency network, the
     dynamics model, the model-based correction, the penalty and the planning term all working within 1,500
     steps: two runs with one seed log the same losses at every step and end with the same weights."""
-    from sb3_contrib.common.wrappers import TimeFeatureWrapper
+    from sb3_hrl.envs.wrappers import TimeFeatureWrapper
 
     import sb3_hrl  # noqa: F401  (registers the tasks)
 

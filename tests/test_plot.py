@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch as th
 from matplotlib.figure import Figure
-from sb3_contrib.common.wrappers import TimeFeatureWrapper
+from sb3_hrl.envs.wrappers import TimeFeatureWrapper
 
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.landmarks import LandmarkGraph, max_plus_closure

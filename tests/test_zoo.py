@@ -22,13 +22,15 @@ import pytest
 ENV_ID = "PointMazeU-v0"
 
 
-def run_python(cwd: Path, *args: str, env: dict[str, str] | None = None, timeout: float = 300) -> str:
-    """Run ``python *args`` in ``cwd``; fail with its output unless it exits 0; return stdout."""
+def run_python(
+    cwd: Path, *args: str, env: dict[str, str] | None = None, timeout: float = 300, with_stderr: bool = False
+) -> str:
+    """Run ``python *args`` in ``cwd``; fail with its output unless it exits 0; return stdout (and stderr after it)."""
     result = subprocess.run(
         [sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout, check=False
     )
     assert result.returncode == 0, f"python {' '.join(args)} failed:\n{result.stdout[-3000:]}\n{result.stderr[-3000:]}"
-    return result.stdout
+    return f"{result.stdout}\n{result.stderr}" if with_stderr else result.stdout
 
 
 def run_json(cwd: Path, script: str, env: dict[str, str] | None = None) -> dict:
@@ -228,8 +230,10 @@ def test_train_then_enjoy(tmp_path: Path) -> None:
         "-m", "rl_zoo3.train", *ZOO_ARGS,
         "-n", "1500", "--eval-freq", "1000", "--eval-episodes", "1",
         "-f", str(logs), "--seed", "0",
-        timeout=900,
+        timeout=900, with_stderr=True,
     )  # fmt: skip
+    # The preset's time feature widens a copy of the task's space, so gymnasium's checker has nothing to report.
+    assert "not within the observation space" not in train
     run_dir = logs / "hier_td3" / f"{ENV_ID}_1"
     assert (run_dir / f"{ENV_ID}.zip").is_file()
     assert (run_dir / "evaluations.npz").is_file()

@@ -55,7 +55,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, read_block
+from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, preset_dir, read_block
 from sb3_hrl.gcmr import HEALTH_COLUMNS
 from sb3_hrl.precision import bf16_capability, resolve_precisions
 from zoo_plugin.patches import FLUSH_DENORMAL_ENV
@@ -256,6 +256,28 @@ def write_atomically(path: Path, text: str) -> None:
     partial = path.with_name(f".{path.name}.partial")
     partial.write_text(text)
     os.replace(partial, path)
+
+
+def portable_path(word: str, out: Path) -> str:
+    """A path of a recorded command as it reads on any machine: under the output folder relative to it, a preset
+    file as ``hyperparams/<name>.yml`` (the repository's folder, which installs as ``zoo_plugin/hyperparams``), a
+    file of the package relative to its install root, a Python interpreter as ``python``; other words unchanged."""
+    path = Path(word)
+    if not path.is_absolute():
+        return word
+    if path.name.startswith("python") and path.parent.name == "bin":
+        return "python"
+    if path.is_relative_to(out.resolve()):
+        return str(path.relative_to(out.resolve()))
+    if path.suffix == ".yml" and path.parent.name == "hyperparams":
+        return f"hyperparams/{path.name}"
+    root = Path(__file__).resolve().parents[2]  # the checkout or site-packages that holds sb3_hrl
+    return str(path.relative_to(root)) if path.is_relative_to(root) else word
+
+
+def portable_command(command: str, out: Path) -> str:
+    """``command`` (a shell line) with each word through :func:`portable_path`."""
+    return shlex.join(portable_path(word, out) for word in shlex.split(command))
 
 
 PRECISION_KEYS = ("precisions", "bf16")
@@ -492,21 +514,23 @@ def train(
         "steps": schedule.steps,
         "eval_freq": schedule.eval_freq,
         "eval_episodes": schedule.eval_episodes,
-        "config_file": str(run.config.path.resolve()),
-        "zoo_command": chain[0]["zoo_command"],
+        "config_file": portable_path(str(run.config.path.resolve()), run.out),
+        # Paths relative to the output folder (or the repository, for presets), so they read on any machine.
+        "zoo_command": portable_command(chain[0]["zoo_command"], run.out),
         "flush_denormal": chain[0].get("flush_denormal", False),  # segments recorded before the flag lack it
         # Recorded with each segment since "auto" precisions: what the machine that ran it resolved them to.
         **{key: chain[0][key] for key in PRECISION_KEYS if key in chain[0]},
         # Each resume: the step it continued from, the checkpoint (under zoo_logs/<run>/) and the zoo command.
         "resumed": [
             {
-                "step": s["start_step"], "checkpoint": s["resumed_from"], "zoo_command": s["zoo_command"],
+                "step": s["start_step"], "checkpoint": s["resumed_from"],
+                "zoo_command": portable_command(s["zoo_command"], run.out),
                 "flush_denormal": s.get("flush_denormal", False),
                 **{key: s[key] for key in PRECISION_KEYS if key in s},
             }
             for s in chain[1:]
         ],
-        "benchmark_command": benchmark_command,
+        "benchmark_command": portable_command(benchmark_command, run.out),
         "threads": threads,
         "started": chain[0]["started"],
         "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),

@@ -25,7 +25,6 @@ import json
 import os
 import sys
 import time
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -226,7 +225,6 @@ def main(args: argparse.Namespace) -> int:
         raise SystemExit("--steps must be >= 1 and --every between 1 and --steps.")
     if args.threads is not None:
         th.set_num_threads(args.threads)
-    warnings.filterwarnings("ignore", message=".*is not within the observation space")  # see speed.measure
     import sb3_hrl  # noqa: F401  (registers the tasks)
 
     config = find_config(args.config, args.hyperparams)

@@ -28,7 +28,6 @@ import resource
 import statistics
 import sys
 import time
-import warnings
 from collections import defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -285,9 +284,6 @@ def measure(run: RunSpec) -> dict[str, Any]:
     """Train one configuration (warm-up, then ``run.steps`` timed steps) and report its timings and memory."""
     if run.threads is not None:
         th.set_num_threads(run.threads)
-    # gymnasium's checker compares the inner env's observation with the space TimeFeatureWrapper widened; the
-    # observation the model sees is in its space (the zoo's runs print the same warning).
-    warnings.filterwarnings("ignore", message=".*is not within the observation space")
     import sb3_hrl  # noqa: F401  (registers the tasks)
 
     spec = model_spec(run.config, run.env_id)

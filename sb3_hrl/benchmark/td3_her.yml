@@ -11,7 +11,7 @@ PointMazeU-v0: &td3-her
   n_timesteps: !!float 5e5
   policy: 'MultiInputPolicy'
   env_wrapper:
-    - sb3_contrib.common.wrappers.TimeFeatureWrapper
+    - sb3_hrl.envs.wrappers.TimeFeatureWrapper
   replay_buffer_class: HerReplayBuffer
   replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
   buffer_size: 1000000
