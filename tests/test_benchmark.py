@@ -496,3 +496,20 @@ def test_flop_model_defaults_follow_the_algorithm() -> None:
     shared = {k for k in model if k in algorithm}
     assert len(shared) > 20 and {k: model[k] for k in shared} == {k: algorithm[k] for k in shared}
     assert (model["planning_goals_per_state"], model["planning_subgoals_per_goal"]) == (GOALS_PER_STATE, SUBGOALS_PER_GOAL)
+
+
+def test_results_table_summarises_each_configuration(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    from sb3_hrl.benchmark.results import summary_rows
+
+    header = ",".join(CSV_COLUMNS)
+    for seed, rates in ((0, "0,0,1,1"), (1, "0,0,0,1")):
+        rows = [f"{k * 30000},{r},-1,0,{k * 3600}" for k, r in enumerate(rates.split(","), start=1)]
+        (tmp_path / f"{ENV_ID}_hiro_seed{seed}.csv").write_text("\n".join([header, *rows]) + "\n")
+    (tmp_path / f"{ENV_ID}_hiro_seed0.json").write_text(json.dumps({"cpu_count": 2, "threads": 1}))
+    (tmp_path / f"{ENV_ID}_hiro_seed0_dynamics.csv").write_text("step\n1\n")  # not a run
+    (row,) = summary_rows(ENV_ID, tmp_path)
+    assert row["seeds"] == "0, 1" and row["steps"] == "120k" and row["first success"] == "90k, 120k"
+    assert row["success at the end"] == "1.00" and row["mean, last 50k"] == "0.75"  # 90k and 120k: (1 + 1 + 0 + 1) / 4
+    assert row["wall time"] == "4.0 h, 4.0 h" and "2 cores, 1 thread(s)" in row["machine"]
+    assert main(["results", "--env", ENV_ID, "--out", str(tmp_path)]) == 0
+    assert "| hiro | 0, 1 | 120k |" in capsys.readouterr().out

@@ -1,11 +1,11 @@
-"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,soak,explore,planner} ...`` (``--help`` on each)."""
+"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,results,soak,explore,planner} ...`` (``--help`` on each)."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
 
-from sb3_hrl.benchmark import explore, learn, planner, soak, speed
+from sb3_hrl.benchmark import explore, learn, planner, results, soak, speed
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -14,6 +14,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, module, summary in (
         ("speed", speed, "env steps/s, time split and arithmetic floor of each configuration, against SB3's TD3"),
         ("learn", learn, "success-rate curves of RL-Zoo3 runs: one CSV per (configuration, seed), a mean +- std PNG"),
+        ("results", results, "the learn runs of a task in a folder as one Markdown table: first success, late success, wall time"),
         ("soak", soak, "one long run: memory, speed, the size of every growable structure and weight health over time"),
         ("explore", explore, "from a run's replay buffer: how well its low level reaches subgoals, how far it got in the maze"),
         ("planner", planner, "what a landmark model's planner chooses where its evaluation episode ends, against the walls"),

@@ -204,6 +204,13 @@ class HierarchicalTD3(TD3):
     :param on_non_finite: What a NaN or inf loss does: ``"raise"`` stops training with a FloatingPointError
         naming the loss (the weights stay those of the previous step); ``"skip"`` skips that update (a relabeling
         whose model rollout diverged keeps the stored subgoals) and counts it in ``train/skipped_updates``.
+    :param stats_window_size: Episodes averaged in the ``rollout/`` logs (SB3).
+    :param tensorboard_log: Folder of the TensorBoard logs, or None (SB3).
+    :param policy_kwargs: Arguments of the policy (see ``HierarchicalPolicy``), e.g. ``dict(net_arch=[300, 300])``.
+    :param verbose: 0 silent, 1 training information, 2 debug (SB3).
+    :param seed: Seed of torch, numpy, the env and the algorithm's own generator.
+    :param device: Torch device, ``"auto"`` for CUDA where available.
+    :param _init_setup_model: Build the networks at construction (SB3; ``load`` builds them itself).
     """
 
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"MultiInputPolicy": HierarchicalPolicy}
