@@ -1,23 +1,42 @@
-"""GCMR's dynamics-model schedule: which rows a training round reads, which of them stay held out, and the
-model-health record that each round logs and keeps.
+"""GCMR as one component: when its terms act on the low level, how each is assembled from its loss, which rows a
+dynamics-model round reads (and which stay held out), and the model-health record that each round logs and keeps.
 
-The ensemble itself is ``sb3_hrl.dynamics``; the losses that use it are ``sb3_hrl.losses`` (gradient penalty,
-rollout planning) and ``sb3_hrl.relabel`` (model-based correction). ``HierarchicalTD3.train_dynamics`` calls
-:func:`training_rows` and :func:`train_round` on the callback's schedule.
+The ensemble itself is ``sb3_hrl.dynamics``; the losses are ``sb3_hrl.losses`` (gradient penalty, rollout
+planning) and ``sb3_hrl.relabel`` (model-based correction). ``HierarchicalTD3`` asks :class:`GCMRSchedule` whether a
+term is due, calls :func:`penalty` in its critic update and :func:`planning_gradient` in its actor update, and
+``HierarchicalTD3.train_dynamics`` calls :func:`training_rows` and :func:`train_round` on the callback's schedule.
 """
 
 from __future__ import annotations
 
 import inspect
+import math
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
+import numpy as np
 import torch as th
 from stable_baselines3.common.logger import Logger
+from torch import nn
 
 from sb3_hrl.arguments import integer_parameters
-from sb3_hrl.buffers import HierarchicalReplayBuffer
+from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, StepBatch
 from sb3_hrl.dynamics import DynamicsEnsemble, DynamicsFit, holdout_slots
+from sb3_hrl.goals import SubgoalScheme
+from sb3_hrl.losses import (
+    PLANNING_CHUNK_ROWS,
+    PLANNING_ROWS_PER_STATE,
+    gradient_bound,
+    gradient_penalty,
+    probe_actions,
+    reward_lipschitz_bound,
+    rollout_planning_loss,
+)
+
+if TYPE_CHECKING:
+    from sb3_hrl.hier_td3.policies import HierarchicalPolicy
 
 DYNAMICS_MODEL_KWARGS = tuple(inspect.signature(DynamicsEnsemble).parameters)[2:]
 """The ``dynamics_kwargs`` keys that configure the ensemble (its arguments after the two sizes)."""
@@ -31,6 +50,118 @@ DYNAMICS_INTEGER_KWARGS = integer_parameters(DynamicsEnsemble.__init__) + tuple(
 HEALTH_COLUMNS = ("step", "holdout_nll", "calibration", "logvar_at_bound", "weight_norm", "holdout_mse", "epochs", "updates")
 """One row per training round in ``HierarchicalTD3.dynamics_history`` (and the learning benchmark's
 ``<run>_dynamics.csv``)."""
+
+
+@dataclass(frozen=True)
+class GCMRSchedule:
+    """When GCMR's two terms act on the low level (``HierarchicalTD3``'s arguments of the same names).
+
+    While GCMR is active (past ``gcmr_start_step`` with a trained model), each env step runs
+    ``critic_updates_per_step`` critic updates (WGAN-GP's answer to the penalty's drag), the gradient penalty on every
+    ``gradient_penalty_freq``-th critic update and the planning term on every ``rollout_planning_freq``-th actor
+    update, as the paper says (the reference's counters fire on every 6th and 11th).
+    """
+
+    gradient_penalty_coef: float
+    gradient_penalty_freq: int
+    critic_updates_per_step: int
+    rollout_planning_coef: float
+    rollout_planning_freq: int
+
+    def critic_updates(self, active: bool) -> int:
+        """Low-level critic updates of one gradient step."""
+        return self.critic_updates_per_step if self.gradient_penalty_coef > 0 and active else 1
+
+    def penalty_due(self, n_critic_updates: int, active: bool) -> bool:
+        """Whether the critic update numbered ``n_critic_updates`` (from 1) carries the gradient penalty."""
+        return self.gradient_penalty_coef > 0 and active and n_critic_updates % self.gradient_penalty_freq == 0
+
+    def planning_due(self, n_actor_updates: int, active: bool) -> bool:
+        """Whether the actor update numbered ``n_actor_updates`` (from 1) carries the planning term."""
+        return self.rollout_planning_coef > 0 and active and n_actor_updates % self.rollout_planning_freq == 0
+
+
+def penalty(
+    critic: nn.Module,
+    dynamics: DynamicsEnsemble,
+    scheme: SubgoalScheme,
+    batch: StepBatch,
+    inputs: th.Tensor,
+    generator: th.Generator,
+    *,
+    probes: int,
+    probe_scale: float,
+    bound_scale: float,
+    gamma: float,
+    reward_scale: float,
+) -> tuple[th.Tensor, th.Tensor]:
+    """The model-inferred gradient penalty on ``probes`` probe actions per batch state, and the L_r it bounds by.
+
+    Probes are uniform over ``probe_scale`` of the normalised action box; L_r_hat is the largest action-gradient
+    of the intrinsic reward through the model over them, and the bound sqrt(N) / (1 - gamma) x L_r x
+    ``bound_scale`` (see ``sb3_hrl.losses``). Returns (penalty, L_r), both float32.
+    """
+    n, action_dim = inputs.shape[0] * probes, batch.action.shape[-1]
+    actions = probe_scale * probe_actions(n, action_dim, generator, inputs.device)
+    lipschitz = reward_lipschitz_bound(
+        dynamics,
+        scheme,
+        batch.observation.repeat(probes, 1),
+        batch.achieved_goal.repeat(probes, 1),
+        batch.subgoal.repeat(probes, 1),
+        actions,
+        generator,
+        reward_scale,
+    ).float()
+    bound = gradient_bound(lipschitz, action_dim, gamma, bound_scale)
+    return gradient_penalty(critic, inputs.repeat(probes, 1), actions, bound).float(), lipschitz
+
+
+def planning_gradient(
+    policy: HierarchicalPolicy,
+    dynamics: DynamicsEnsemble,
+    batch: SegmentBatch,
+    params: list[th.Tensor],
+    generator: th.Generator,
+    *,
+    coef: float,
+    target_noise: float,
+    target_noise_clip: float,
+    autocast: Callable[[], AbstractContextManager[Any]],
+    check: Callable[[str, th.Tensor], float],
+) -> float | None:
+    """Accumulate ``coef`` x OSRP's gradient into ``params``, on the states and final goals of a high-level
+    batch (see ``sb3_hrl.losses.rollout_planning_loss``); returns the loss, or None if ``check`` found it not
+    finite (skip mode: the caller discards the step).
+
+    The 100 rows per state (12,800 for 128 states) run in chunks of about ``PLANNING_CHUNK_ROWS``, each
+    backpropagated at once: the same gradient as one pass, with activations that stay in cache (1.65x faster on
+    a CPU) and a fraction of the memory. Subgoals are drawn around pi_hi with std half the range's half-width.
+    """
+    low, high = policy.subgoal_scheme.bounds(batch.observation.device)
+    n_states = len(batch.observation)
+    n_chunks = min(n_states, math.ceil(n_states * PLANNING_ROWS_PER_STATE / PLANNING_CHUNK_ROWS))
+    total = 0.0
+    for observation, achieved_goal in zip(batch.observation.chunk(n_chunks), batch.achieved_goal.chunk(n_chunks)):
+        with autocast():
+            chunk = rollout_planning_loss(
+                policy,
+                dynamics,
+                observation,
+                achieved_goal,
+                batch.desired_goal,
+                generator,
+                subgoal_std=0.5 * (high - low) / 2,
+                target_noise=target_noise,
+                target_noise_clip=target_noise_clip,
+            ).float()
+        weight = len(observation) / n_states
+        value = check("osrp_loss", chunk)
+        if not np.isfinite(value):
+            return None
+        total += weight * value
+        (coef * weight * chunk).backward(inputs=params)
+    return total
 
 
 @dataclass

@@ -223,7 +223,17 @@ def test_probe_scale_narrows_the_penalty_probes(monkeypatch) -> None:
     model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **{**GCMR, "gradient_penalty_probe_scale": 0.1})
     model.learn(210)
     seen = []
-    monkeypatch.setattr("sb3_hrl.hier_td3.hier_td3.gradient_penalty", lambda critic, inputs, actions, bound: seen.append(actions) or actions.sum() * 0)
+    monkeypatch.setattr("sb3_hrl.gcmr.gradient_penalty", lambda critic, inputs, actions, bound: seen.append(actions) or actions.sum() * 0)
     batch = model.replay_buffer.low.sample(8, model._generator)
     model._gradient_penalty(batch, model._low_inputs(batch), {})
     assert seen[0].abs().max() <= 0.1 and seen[0].abs().max() > 0.05
+
+
+def test_the_schedule_runs_each_term_on_its_own_count() -> None:
+    schedule = gcmr.GCMRSchedule(1.0, 5, 5, 1e-2, 10)
+    assert [n for n in range(1, 21) if schedule.penalty_due(n, active=True)] == [5, 10, 15, 20]
+    assert [n for n in range(1, 31) if schedule.planning_due(n, active=True)] == [10, 20, 30]
+    assert schedule.critic_updates(active=True) == 5 and schedule.critic_updates(active=False) == 1
+    assert not schedule.penalty_due(5, active=False) and not schedule.planning_due(10, active=False)
+    off = gcmr.GCMRSchedule(0.0, 5, 5, 0.0, 10)
+    assert off.critic_updates(active=True) == 1 and not off.penalty_due(5, True) and not off.planning_due(10, True)

@@ -5,7 +5,6 @@ from __future__ import annotations
 import functools
 import inspect
 import io
-import math
 import pathlib
 import warnings
 from collections import deque
@@ -36,15 +35,6 @@ from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_gui
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
 from sb3_hrl.hier_td3.save_util import POLICY_STATE_DICTS, auxiliary_networks, check_saved_model, readable_copy, write_atomically
 from sb3_hrl.landmarks import LandmarkGraph, NoveltyQueue, RandomNetworkDistillation, select_coverage_landmarks
-from sb3_hrl.losses import (
-    PLANNING_CHUNK_ROWS,
-    PLANNING_ROWS_PER_STATE,
-    gradient_bound,
-    gradient_penalty,
-    probe_actions,
-    reward_lipschitz_bound,
-    rollout_planning_loss,
-)
 from sb3_hrl.precision import PRECISION_CHOICES, PRECISIONS, resolve_precisions
 from sb3_hrl.relabel import CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
 
@@ -819,81 +809,75 @@ class HierarchicalTD3(TD3):
         target = self._td3_target(low, next_inputs, reward, batch.terminal, self.gamma, self.target_policy_noise, self.target_noise_clip)
         return reward, target
 
+    @property
+    def gcmr_schedule(self) -> gcmr.GCMRSchedule:
+        """When GCMR's penalty and planning term act (read from the current arguments)."""
+        return gcmr.GCMRSchedule(
+            self.gradient_penalty_coef,
+            self.gradient_penalty_freq,
+            self.critic_updates_per_step,
+            self.rollout_planning_coef,
+            self.rollout_planning_freq,
+        )
+
     def _low_critic_update(self, batch: StepBatch, target: th.Tensor, stats: dict[str, list[float]]) -> None:
-        """TD update of the low-level twin critic; GCMR's gradient penalty on every ``gradient_penalty_freq``-th."""
+        """TD update of the low-level twin critic, with GCMR's gradient penalty when it is due."""
         inputs = self._low_inputs(batch)
         penalty = None
         self._n_low_critic_updates += 1
-        if self.gradient_penalty_coef > 0 and self.gcmr_active and self._n_low_critic_updates % self.gradient_penalty_freq == 0:
+        if self.gcmr_schedule.penalty_due(self._n_low_critic_updates, self.gcmr_active):
             penalty = self.gradient_penalty_coef * self._gradient_penalty(batch, inputs, stats)
         stats.setdefault("low_critic_loss", []).append(self._critic_step(self.policy.low, inputs, batch.action, target, "low_critic_loss", penalty))
 
     def _gradient_penalty(self, batch: StepBatch, inputs: th.Tensor, stats: dict[str, list[float]]) -> th.Tensor:
-        """MGP on ``gradient_penalty_probes`` probe actions per batch state (see ``sb3_hrl.losses``)."""
-        k = self.gradient_penalty_probes
-        actions = self.gradient_penalty_probe_scale * probe_actions(inputs.shape[0] * k, self._dims[2], self._generator, self.device)
+        """GCMR's penalty on this critic batch (see ``sb3_hrl.gcmr.penalty``), at ``gcmr_precision``."""
         with self._gcmr_autocast():
-            lipschitz = reward_lipschitz_bound(
+            penalty, lipschitz = gcmr.penalty(
+                self.policy.low.critic,
                 self.dynamics,
                 self.subgoal_scheme,
-                batch.observation.repeat(k, 1),
-                batch.achieved_goal.repeat(k, 1),
-                batch.subgoal.repeat(k, 1),
-                actions,
+                batch,
+                inputs,
                 self._generator,
-                self.low_reward_scale,
-            ).float()
-            bound = gradient_bound(lipschitz, self._dims[2], self.gamma, self.gradient_penalty_bound_scale)
-            penalty = gradient_penalty(self.policy.low.critic, inputs.repeat(k, 1), actions, bound).float()
+                probes=self.gradient_penalty_probes,
+                probe_scale=self.gradient_penalty_probe_scale,
+                bound_scale=self.gradient_penalty_bound_scale,
+                gamma=self.gamma,
+                reward_scale=self.low_reward_scale,
+            )
         # Recorded only: the critic step checks the loss with the penalty before it applies it (one skip, one count).
         stats.setdefault("gradient_penalty", []).append(penalty.item())
         stats.setdefault("reward_lipschitz_bound", []).append(float(lipschitz))
         return penalty
 
     def _low_actor_update(self, batch: StepBatch, stats: dict[str, list[float]]) -> None:
-        """-Q1 of the low level, plus GCMR's rollout planning term on every ``rollout_planning_freq``-th update."""
+        """-Q1 of the low level, plus GCMR's rollout planning term when it is due."""
         low = self.policy.low
         inputs = self._low_inputs(batch)
         loss = -low.critic.q1(inputs, low.actor(inputs)).mean()
         self._n_low_actor_updates += 1
-        planning_due = self._n_low_actor_updates % self.rollout_planning_freq == 0 and len(self.replay_buffer.high) > 0
         planning = None
-        if self.rollout_planning_coef > 0 and self.gcmr_active and planning_due:
+        if self.gcmr_schedule.planning_due(self._n_low_actor_updates, self.gcmr_active) and len(self.replay_buffer.high) > 0:
             planning = functools.partial(self._rollout_planning_gradient, stats=stats)
         stats.setdefault("low_actor_loss", []).append(self._apply_actor_loss(low, loss, "low_actor_loss", planning))
 
     def _rollout_planning_gradient(self, params: list[th.Tensor], stats: dict[str, list[float]]) -> bool:
-        """Accumulate lambda_osrp x OSRP's gradient into ``params``, on states and final goals of a high-level batch
-        (see ``sb3_hrl.losses.rollout_planning_loss``); False if the loss was not finite (skip mode).
-
-        The 100 rows per state (12,800 for 128 states) run in chunks of about ``PLANNING_CHUNK_ROWS``, each
-        backpropagated at once: the same gradient as one pass, with activations that stay in cache (1.65x
-        faster on a CPU) and a fraction of the memory.
-        """
-        batch = self.replay_buffer.high.sample(self.high_batch_size, self._generator)
-        low, high = self.subgoal_scheme.bounds(self.device)
-        n_states = len(batch.observation)
-        n_chunks = min(n_states, math.ceil(n_states * PLANNING_ROWS_PER_STATE / PLANNING_CHUNK_ROWS))
-        total = 0.0
-        for observation, achieved_goal in zip(batch.observation.chunk(n_chunks), batch.achieved_goal.chunk(n_chunks)):
-            with self._gcmr_autocast():
-                chunk = rollout_planning_loss(
-                    self.policy,
-                    self.dynamics,
-                    observation,
-                    achieved_goal,
-                    batch.desired_goal,
-                    self._generator,
-                    subgoal_std=0.5 * (high - low) / 2,
-                    target_noise=self.high_target_policy_noise,
-                    target_noise_clip=self.high_target_noise_clip,
-                ).float()
-            weight = len(observation) / n_states
-            value = self._checked("osrp_loss", chunk)
-            if not np.isfinite(value):
-                return False
-            total += weight * value
-            (self.rollout_planning_coef * weight * chunk).backward(inputs=params)
+        """Accumulate lambda_osrp x OSRP's gradient on a high-level batch (see ``sb3_hrl.gcmr.planning_gradient``);
+        False if the loss was not finite (skip mode)."""
+        total = gcmr.planning_gradient(
+            self.policy,
+            self.dynamics,
+            self.replay_buffer.high.sample(self.high_batch_size, self._generator),
+            params,
+            self._generator,
+            coef=self.rollout_planning_coef,
+            target_noise=self.high_target_policy_noise,
+            target_noise_clip=self.high_target_noise_clip,
+            autocast=self._gcmr_autocast,
+            check=self._checked,
+        )
+        if total is None:
+            return False
         stats.setdefault("osrp_loss", []).append(total)
         return True
 
@@ -904,7 +888,7 @@ class HierarchicalTD3(TD3):
         all the step's critic minibatches are computed in one batched pass (the same values as one pass per
         minibatch); with ``"critic"`` each minibatch's targets are computed after the previous update moved them.
         """
-        n_critic = self.critic_updates_per_step if self.gradient_penalty_coef > 0 and self.gcmr_active else 1
+        n_critic = self.gcmr_schedule.critic_updates(self.gcmr_active)
         batch = self.replay_buffer.low.sample(n_critic * batch_size, self._generator)
         if self.target_update == "actor":
             reward, target = self._low_targets(batch)
