@@ -513,3 +513,15 @@ def test_results_table_summarises_each_configuration(tmp_path: Path, capsys: pyt
     assert row["wall time"] == "4.0 h, 4.0 h" and "2 cores, 1 thread(s)" in row["machine"]
     assert main(["results", "--env", ENV_ID, "--out", str(tmp_path)]) == 0
     assert "| hiro | 0, 1 | 120k |" in capsys.readouterr().out
+
+
+def test_the_ray_launcher_names_its_install_and_an_unwritable_output_folder(tmp_path: Path, monkeypatch) -> None:
+    from sb3_hrl.benchmark import cluster
+
+    monkeypatch.setitem(sys.modules, "ray", None)  # as if Ray were not installed
+    with pytest.raises(SystemExit, match=r'pip install "sb3-hrl\[ray\]"'):
+        cluster.import_ray()
+    (tmp_path / "file").write_text("not a folder")
+    run = learn.Run(find_config("hiro"), ENV_ID, 0, tmp_path / "file" / "results")
+    with pytest.raises(PermissionError, match="storage every node of the cluster sees"):
+        cluster.check_writable(run)

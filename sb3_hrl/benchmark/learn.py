@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import ctypes
 import hashlib
 import inspect
 import json
@@ -43,8 +44,10 @@ import os
 import re
 import shlex
 import shutil
+import signal
 import subprocess
 import sys
+import time
 import warnings
 import zipfile
 from concurrent.futures import ThreadPoolExecutor
@@ -55,7 +58,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, preset_dir, read_block
+from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, read_block
 from sb3_hrl.gcmr import HEALTH_COLUMNS
 from sb3_hrl.precision import bf16_capability, resolve_precisions
 from zoo_plugin.patches import FLUSH_DENORMAL_ENV
@@ -64,6 +67,7 @@ DEFAULT_CONFIGS = ("hiro", "aclg", "aclg_gcmr", "td3_her")
 CSV_COLUMNS = ("steps", "success_rate", "mean_reward", "std_reward", "wall_time_s")
 # The zoo algorithm whose -i resumes (sb3-hrl's zoo plugin continues its step counter); TD3's restarts.
 RESUMABLE_ALGO = "hier_td3"
+PR_SET_PDEATHSIG = 1  # prctl(2): the signal a process gets when its parent thread dies
 # Where a run's zoo folders and the checkpoint each was resumed from are recorded, in its log folder.
 RECORD_NAME = "segments.json"
 # How often the checkpoints that a newer one replaces are deleted while a zoo run trains.
@@ -432,6 +436,16 @@ def chain_rows(run: Run, record: dict[str, Any], last: str) -> tuple[list[dict[s
     return rows, chain
 
 
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None  # loaded before any fork
+
+
+def die_with_parent() -> None:
+    """In the zoo's process before it starts (Linux): be killed when the thread that started it dies, so a killed
+    launcher or Ray worker leaves no zoo process writing into the run's logs. Elsewhere nothing."""
+    if _LIBC is not None:
+        _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
 def _run_zoo(run: Run, record: dict[str, Any], command: list[str], log: Path, threads: int) -> int:
     """Run the zoo, appending its output to ``log``; while it trains, delete the checkpoints it has replaced."""
     with open(log, "a") as output:
@@ -441,7 +455,7 @@ def _run_zoo(run: Run, record: dict[str, Any], command: list[str], log: Path, th
         # package the zoo's start-up hook registers.
         process = subprocess.Popen(
             command, cwd=run.log_dir, stdout=output, stderr=subprocess.STDOUT,
-            env={**os.environ, "OMP_NUM_THREADS": str(threads)},
+            env={**os.environ, "OMP_NUM_THREADS": str(threads)}, preexec_fn=die_with_parent,
         )  # fmt: skip
         try:
             while True:
@@ -460,10 +474,16 @@ def _run_zoo(run: Run, record: dict[str, Any], command: list[str], log: Path, th
 
 
 def train(
-    run: Run, schedule: Schedule, threads: int, device: str, benchmark_command: str, resume: Checkpoint | None = None
+    run: Run,
+    schedule: Schedule,
+    threads: int,
+    device: str,
+    benchmark_command: str,
+    resume: Checkpoint | None = None,
+    node: str | None = None,
 ) -> str | None:
     """Train one run with the zoo, from scratch or (``resume``) from a checkpoint of its logs, and write its CSV;
-    returns an error message, or None."""
+    returns an error message, or None. ``node`` (a Ray node id) is recorded with the segment it trains."""
     record = read_record(run) if resume is not None else None
     if record is None:
         resume = None
@@ -490,6 +510,8 @@ def train(
                 "flush_denormal": os.environ.get(FLUSH_DENORMAL_ENV) == "1",
                 **precisions_here(run, device),
                 "started": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                "started_epoch": time.time(),
+                **({"node": node} if node is not None else {}),
             }
         )
         write_atomically(run.record_path, json.dumps(record, indent=2) + "\n")
@@ -548,11 +570,17 @@ def train(
 
 
 def train_or_report(
-    run: Run, schedule: Schedule, threads: int, device: str, benchmark_command: str, resume: Checkpoint | None = None
+    run: Run,
+    schedule: Schedule,
+    threads: int,
+    device: str,
+    benchmark_command: str,
+    resume: Checkpoint | None = None,
+    node: str | None = None,
 ) -> str | None:
     """:func:`train`, with an unexpected error turned into its message so the other runs go on."""
     try:
-        return train(run, schedule, threads, device, benchmark_command, resume)
+        return train(run, schedule, threads, device, benchmark_command, resume, node)
     except Exception as exc:  # one broken run (unreadable logs, a full disk) must not stop the others
         return f"{type(exc).__name__}: {exc}"
 
@@ -640,6 +668,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--device", default="auto", help="Torch device of the runs (default: %(default)s).")
     parser.add_argument("--hyperparams", type=Path, default=None, help="Folder of the presets (default: shipped ones).")
+    parser.add_argument(
+        "--launcher",
+        choices=("local", "ray"),
+        default="local",
+        help="local: --jobs processes on this machine; ray: one Ray task per run with --threads CPUs, on the cluster "
+        "of --ray-address (the output folder must be on storage every node sees) (default: %(default)s).",
+    )
+    parser.add_argument(
+        "--ray-address",
+        default=None,
+        help="With --launcher ray: the cluster to join (auto: the one this machine is part of; host:port; default: "
+        "start a local one).",
+    )
+
+
+def report_runs(runs: list[Run], errors: list[str | None], failed: dict[str, str]) -> None:
+    """Print each run's outcome; failures also go into ``failed``."""
+    for run, error in zip(runs, errors):
+        if error is None:
+            print(f"{run.name}: done ({run.csv_path})")
+        else:
+            failed[run.name] = error
+            print(f"{run.name}: FAILED: {error}", file=sys.stderr)
 
 
 def main(args: argparse.Namespace) -> int:
@@ -676,18 +727,19 @@ def main(args: argparse.Namespace) -> int:
         plans[run], reason = plan(run, schedule)
         if reason is not None:
             print(f"{run.name}: {reason}")
-    if todo:
+    if todo and args.launcher == "ray":
+        from sb3_hrl.benchmark import cluster
+
+        print(f"training {len(todo)} run(s) as Ray tasks: {', '.join(run.name for run in todo)}")
+        errors = cluster.launch(todo, schedule, args.threads, args.device, command, args.ray_address)
+        report_runs(todo, [errors[run.name] for run in todo], failed)
+    elif todo:
         print(f"training {len(todo)} run(s), {min(jobs, len(todo))} at a time: {', '.join(run.name for run in todo)}")
         with ThreadPoolExecutor(max_workers=jobs) as pool:
             errors = pool.map(
                 lambda run: train_or_report(run, schedule, args.threads, args.device, command, plans[run]), todo
             )
-            for run, error in zip(todo, errors):
-                if error is None:
-                    print(f"{run.name}: done ({run.csv_path})")
-                else:
-                    failed[run.name] = error
-                    print(f"{run.name}: FAILED: {error}", file=sys.stderr)
+            report_runs(todo, list(errors), failed)
     # The folder's set accumulates over calls, so the plot shows every configuration with results in it.
     earlier = [config for config in configs_with_results(args.env, args.out, args.hyperparams) if config not in configs]
     png, drawn = plot(args.env, configs + earlier, args.out, schedule)
