@@ -525,3 +525,9 @@ def test_the_ray_launcher_names_its_install_and_an_unwritable_output_folder(tmp_
     run = learn.Run(find_config("hiro"), ENV_ID, 0, tmp_path / "file" / "results")
     with pytest.raises(PermissionError, match="storage every node of the cluster sees"):
         cluster.check_writable(run)
+    run = learn.Run(find_config("hiro"), ENV_ID, 0, tmp_path / "results")
+    assert cluster.latest_evaluation(run) == "no evaluation yet"  # no logs yet
+    run.log_dir.mkdir(parents=True)
+    run.record_path.write_text(json.dumps({"segments": [{"folder": f"{ENV_ID}_1"}]}))
+    run.zoo_folder(f"{ENV_ID}_1").mkdir(parents=True)  # the zoo started, and has evaluated nothing yet
+    assert cluster.latest_evaluation(run) == "no evaluation yet"

@@ -16,6 +16,7 @@ from __future__ import annotations
 import os
 import time
 import uuid
+import zipfile
 from typing import Any
 
 from sb3_hrl.benchmark.learn import Run, Schedule, evaluation_rows, plan, read_record, train_or_report
@@ -68,7 +69,10 @@ def latest_evaluation(run: Run) -> str:
     record = read_record(run)
     if not record or not record["segments"]:
         return "no evaluation yet"
-    rows = evaluation_rows(run.zoo_folder(record["segments"][-1]["folder"]))
+    try:  # the zoo writes its files as it goes: none yet, or one cut short, is no evaluation yet
+        rows = evaluation_rows(run.zoo_folder(record["segments"][-1]["folder"]))
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        rows = []
     return f"step {int(rows[-1]['steps'])}: success {rows[-1]['success_rate']:.2f}" if rows else "no evaluation yet"
 
 
