@@ -531,3 +531,26 @@ def test_the_ray_launcher_names_its_install_and_an_unwritable_output_folder(tmp_
     run.record_path.write_text(json.dumps({"segments": [{"folder": f"{ENV_ID}_1"}]}))
     run.zoo_folder(f"{ENV_ID}_1").mkdir(parents=True)  # the zoo started, and has evaluated nothing yet
     assert cluster.latest_evaluation(run) == "no evaluation yet"
+
+
+def _spawned_children(pid: int) -> list[int]:
+    children = Path(f"/proc/{pid}/task/{pid}/children").read_text().split()
+    return [int(c) for c in children if b"spawn_main" in Path(f"/proc/{c}/cmdline").read_bytes()]
+
+
+def test_a_killed_benchmark_command_takes_its_measurement_process_with_it() -> None:
+    import subprocess
+    import time
+
+    script = "import time; from sb3_hrl.benchmark.speed import run_isolated; run_isolated(time.sleep, 120)"
+    parent = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.time() + 60
+    while not _spawned_children(parent.pid) and time.time() < deadline:
+        time.sleep(0.2)
+    (child,) = _spawned_children(parent.pid)
+    parent.kill()
+    parent.wait()
+    deadline = time.time() + 10
+    while Path(f"/proc/{child}").exists() and time.time() < deadline:
+        time.sleep(0.1)
+    assert not Path(f"/proc/{child}").exists()

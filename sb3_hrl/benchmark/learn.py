@@ -439,11 +439,15 @@ def chain_rows(run: Run, record: dict[str, Any], last: str) -> tuple[list[dict[s
 _LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None  # loaded before any fork
 
 
-def die_with_parent() -> None:
-    """In the zoo's process before it starts (Linux): be killed when the thread that started it dies, so a killed
-    launcher or Ray worker leaves no zoo process writing into the run's logs. Elsewhere nothing."""
-    if _LIBC is not None:
-        _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+def die_with_parent(parent: int | None = None) -> None:
+    """In a child process (Linux): be killed when the thread that started it dies, so a killed launcher or Ray worker
+    leaves no zoo process writing into the run's logs. ``parent``: the pid that started it, for a child that gets
+    here only after its start-up, when that parent may already be gone (then it exits at once). Elsewhere nothing."""
+    if _LIBC is None:
+        return
+    _LIBC.prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+    if parent is not None and os.getppid() != parent:
+        os._exit(1)
 
 
 def _run_zoo(run: Run, record: dict[str, Any], command: list[str], log: Path, threads: int) -> int:

@@ -41,6 +41,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv,
 from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides
 from sb3_hrl.benchmark.dispatch import DispatchCounter, op_overhead
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, matmul_rate, td3_step_flops
+from sb3_hrl.benchmark.learn import die_with_parent
 from sb3_hrl.precision import bf16_capability
 from sb3_hrl.relabel import MODEL_CORRECTIONS
 
@@ -354,7 +355,8 @@ def count_dispatch(model: Any, timer: SectionTimer, steps: int, device: th.devic
     }
 
 
-def _send_result(connection: Any, function: Callable[..., Any], args: tuple[Any, ...]) -> None:
+def _send_result(connection: Any, parent: int, function: Callable[..., Any], args: tuple[Any, ...]) -> None:
+    die_with_parent(parent)  # a killed benchmark command takes its measurement with it
     try:
         connection.send((True, function(*args)))
     except Exception as exc:
@@ -368,7 +370,7 @@ def run_isolated(function: Callable[..., Any], *args: Any) -> Any:
     workers are daemonic and may not start the env processes of a ``SubprocVecEnv``."""
     context = multiprocessing.get_context("spawn")
     receiver, sender = context.Pipe(duplex=False)
-    process = context.Process(target=_send_result, args=(sender, function, args))
+    process = context.Process(target=_send_result, args=(sender, os.getpid(), function, args))
     process.start()
     sender.close()
     try:
