@@ -67,16 +67,6 @@ def _steps(out: Path, seed: int) -> list[int]:
     return [int(line.split(",")[0]) for line in lines[1:]]
 
 
-def test_two_runs_land_on_two_nodes_with_the_local_launchers_csvs(cluster: str, tmp_path: Path, capsys) -> None:
-    out = tmp_path / "results"
-    assert main(_learn(out, cluster, steps=300, eval_freq=150)) == 0
-    nodes = {seed: _segments(out, seed)[-1]["node"] for seed in (0, 1)}
-    assert nodes[0] != nodes[1]
-    assert _steps(out, 0) == _steps(out, 1) == [150, 300]
-    printed = capsys.readouterr().out
-    assert "finished on node" in printed and f"{ENV_ID}_hiro_seed0: done" in printed
-
-
 def _raylet_of(node_id: str) -> int:
     for pid in filter(str.isdigit, os.listdir("/proc")):
         try:
@@ -88,7 +78,9 @@ def _raylet_of(node_id: str) -> int:
     raise AssertionError(f"no raylet of node {node_id}")
 
 
-def test_a_run_whose_node_dies_finishes_from_its_checkpoint_on_the_other_node(cluster: str, tmp_path: Path) -> None:
+def test_runs_land_on_both_nodes_and_one_whose_node_dies_finishes_from_its_checkpoint(cluster: str, tmp_path: Path, capsys) -> None:
+    """Two runs start on the two nodes; the worker node's raylet is killed (SIGKILL) once its run has checkpointed,
+    and Ray's retry finishes that run on the head from the checkpoint, with a continuous CSV."""
     out = tmp_path / "results"
     result: dict[str, int] = {}
     learn = threading.Thread(target=lambda: result.setdefault("rc", main(_learn(out, cluster, steps=900, eval_freq=300))))
@@ -97,7 +89,7 @@ def test_a_run_whose_node_dies_finishes_from_its_checkpoint_on_the_other_node(cl
     deadline = time.time() + 600
     while learn.is_alive() and time.time() < deadline:
         if ray.is_initialized() and head is None:
-            head = next(node["NodeID"] for node in ray.nodes() if node["Alive"] and node["NodeManagerAddress"] and node.get("Resources", {}).get("node:__internal_head__"))
+            head = next(node["NodeID"] for node in ray.nodes() if node["Alive"] and node["Resources"].get("node:__internal_head__"))
         checkpoints = {}
         for seed in (0, 1):
             try:
@@ -116,6 +108,10 @@ def test_a_run_whose_node_dies_finishes_from_its_checkpoint_on_the_other_node(cl
         pytest.fail("no run reached its first checkpoint on the worker node")
     learn.join(900)
     assert result.get("rc") == 0
+    first_nodes = {seed: _segments(out, seed)[0]["node"] for seed in (0, 1)}
+    assert first_nodes[0] != first_nodes[1]  # one run per node: each task reserved the node's one CPU
     segments = _segments(out, victim)
     assert len(segments) >= 2 and segments[-1]["node"] == head and segments[-1]["start_step"] >= 300
-    assert _steps(out, victim) == [300, 600, 900]  # continuous across the node's death
+    assert _steps(out, victim) == _steps(out, 1 - victim) == [300, 600, 900]  # continuous across the node's death
+    printed = capsys.readouterr().out
+    assert "finished on node" in printed and f"{ENV_ID}_hiro_seed{victim}: done" in printed

@@ -382,7 +382,9 @@ def test_a_bad_value_in_a_zoo_config_names_the_key(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", ["hiro", "hrac", "higl", "aclg", "gcmr", "aclg_gcmr", "aclg_gcmr_bf16"])
+# The *_bf16 presets differ from their base only in the precision arguments (tests/test_precision.py and the
+# bf16 tests of test_gcmr.py cover those); on a CPU without native bf16 their zoo run is several times slower.
+@pytest.mark.parametrize("preset", ["hiro", "hrac", "higl", "aclg", "gcmr", "aclg_gcmr"])
 def test_each_preset_trains_through_the_zoo_with_its_features_on(preset: str, tmp_path: Path) -> None:
     """Every preset of hyperparams/ through ``-conf``, with start steps moved early so that its adjacency network,
     landmark graph, dynamics model and GCMR terms all train within a short run (small networks for speed)."""
@@ -401,9 +403,9 @@ def test_each_preset_trains_through_the_zoo_with_its_features_on(preset: str, tm
     assert "evaluation env uses the fixed evaluation goal" in stdout
     assert (tmp_path / "logs" / "hier_td3" / f"{ENV_ID}_1" / f"{ENV_ID}.zip").is_file()
     logged = {line.strip("| ").split()[0] for line in stdout.splitlines() if line.startswith("|    ")}
-    if preset in ("gcmr", "aclg_gcmr", "aclg_gcmr_bf16"):
+    if preset in ("gcmr", "aclg_gcmr"):
         assert {"osrp_loss", "gradient_penalty", "dynamics_holdout_mse", "relabel_shift"} <= logged
-    if preset in ("higl", "aclg", "aclg_gcmr", "aclg_gcmr_bf16"):
+    if preset in ("higl", "aclg", "aclg_gcmr"):
         assert {"landmark_loss", "adjacency_network_loss"} <= logged
 
 
