@@ -43,7 +43,7 @@ DYNAMICS_MODEL_KWARGS = tuple(inspect.signature(DynamicsEnsemble).parameters)[2:
 DYNAMICS_DATA_DEFAULTS: dict[str, Any] = {"target": "one_step", "recent_samples": 10_000, "max_samples": 50_000}
 """How a round's training rows are chosen (see :func:`training_rows`)."""
 DYNAMICS_TARGETS = ("one_step", "segment")
-DYNAMICS_INTEGER_KWARGS = integer_parameters(DynamicsEnsemble.__init__) + tuple(
+DYNAMICS_INTEGER_KWARGS = tuple(key for key in integer_parameters(DynamicsEnsemble.__init__) if key in DYNAMICS_MODEL_KWARGS) + tuple(
     key for key, value in DYNAMICS_DATA_DEFAULTS.items() if isinstance(value, int)
 )
 """The ``dynamics_kwargs`` keys that are counts (an integral float such as ``1e4`` is taken as that integer)."""

@@ -68,9 +68,14 @@ def test_a_zip_saved_with_auto_resolves_again_where_it_is_loaded(tmp_path, monke
     assert loaded.gcmr_precision == "auto" and loaded.precisions["gcmr_precision"] == "float32"
 
 
-def test_the_capability_probe_reads_torch() -> None:
+@pytest.mark.parametrize(("avx512_bf16", "amx", "native"), [(False, False, False), (True, False, True), (False, True, True)])
+def test_the_capability_probe_reads_torchs_cpu_flags(monkeypatch, avx512_bf16: bool, amx: bool, native: bool) -> None:
+    monkeypatch.setattr(th.cpu, "_is_avx512_bf16_supported", lambda: avx512_bf16)
+    monkeypatch.setattr(th.cpu, "_is_amx_tile_supported", lambda: amx)
     cpu = precision.bf16_capability(th.device("cpu"))
-    expected = th.cpu._is_avx512_bf16_supported() or th.cpu._is_amx_tile_supported()
-    assert cpu["native_bf16"] is expected and cpu["cpu_capability"] == th.backends.cpu.get_cpu_capability()
+    assert cpu["native_bf16"] is native and cpu["cpu_capability"] == th.backends.cpu.get_cpu_capability()
+    assert precision.resolve_precisions({"gcmr_precision": "auto"}, th.device("cpu"))["gcmr_precision"] == (
+        "bfloat16" if native else "float32"
+    )
     with pytest.raises(ValueError, match="Unknown gcmr_precision='float16'"):
         precision.resolve_precisions({"gcmr_precision": "float16"}, th.device("cpu"))

@@ -33,9 +33,9 @@ from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_INTEGER_KWARGS, DYNAMI
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
-from sb3_hrl.hier_td3.save_util import POLICY_STATE_DICTS, auxiliary_networks, check_saved_model, readable_copy, write_atomically
+from sb3_hrl.hier_td3.save_util import POLICY_STATE_DICTS, auxiliary_networks, check_saved_model, write_atomically
 from sb3_hrl.landmarks import LandmarkGraph, NoveltyQueue, RandomNetworkDistillation, select_coverage_landmarks
-from sb3_hrl.precision import PRECISION_CHOICES, PRECISIONS, resolve_precisions
+from sb3_hrl.precision import PRECISIONS, resolve_precisions
 from sb3_hrl.relabel import CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
 
 SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
@@ -391,9 +391,6 @@ class HierarchicalTD3(TD3):
     def _check_config(self) -> None:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"Unknown correction={self.correction!r}: use one of {tuple(CORRECTIONS)}.")
-        for name in ("gcmr_precision", "landmark_precision"):
-            if getattr(self, name) not in PRECISION_CHOICES:
-                raise ValueError(f"Unknown {name}={getattr(self, name)!r}: use one of {PRECISION_CHOICES}.")
         if self.on_non_finite not in ("raise", "skip"):
             raise ValueError(f"Unknown on_non_finite={self.on_non_finite!r}: use 'raise' or 'skip'.")
         if self.soft_relabel_norm not in SOFT_RELABEL_NORMS:
@@ -1120,9 +1117,9 @@ class HierarchicalTD3(TD3):
         """SB3's ``load``, after checking that the zip is a complete HierarchicalTD3 zip and that ``kwargs`` keep
         the features it was saved with (a clear error otherwise, before anything is built). Integral floats in
         ``kwargs`` (the zoo's ``--hyperparams`` on a resumed run) are taken as integers, as by the constructor."""
-        label = getattr(path, "name", "the file object") if isinstance(path, io.BufferedIOBase) else path
-        if isinstance(path, io.BufferedIOBase):
-            path = readable_copy(path)
+        label = path
+        if isinstance(path, io.BufferedIOBase):  # read once, checked and loaded from the same bytes
+            label, path = getattr(path, "name", "the file object"), io.BytesIO(path.read())
         data, params, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
         if isinstance(path, io.BytesIO):
             path.seek(0)

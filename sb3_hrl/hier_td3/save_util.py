@@ -7,7 +7,6 @@ DQN zips); these checks read the zip first and name the problem and the fix.
 
 from __future__ import annotations
 
-import io
 import os
 import pathlib
 import uuid
@@ -67,11 +66,6 @@ def check_saved_model(
     if missing:
         entries = ", ".join(f"{name}.pth" for name in missing)
         raise ValueError(f"{path} lacks the entries {entries}: the file is incomplete or was edited; save the model again.")
-
-
-def readable_copy(file: io.BufferedIOBase) -> io.BytesIO:
-    """The rest of an open file, in memory, so the zip can be checked and then loaded from the same bytes."""
-    return io.BytesIO(file.read())
 
 
 def write_atomically(path: str | pathlib.Path, suffix: str, write: Callable[[pathlib.Path], None]) -> None:
