@@ -62,7 +62,7 @@ PointMazeU-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -124,7 +124,7 @@ AntMazeU-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -189,7 +189,7 @@ AntMazeUDense-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -254,7 +254,7 @@ AntMazeW-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -318,7 +318,7 @@ AntMazeBottleneck-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -383,7 +383,7 @@ AntMazeLargeU-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -448,7 +448,7 @@ AntMazeStochasticU-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -514,7 +514,7 @@ Reacher3D-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -577,7 +577,7 @@ PusherGoal-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -638,7 +638,7 @@ FetchPushGoal-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'
@@ -699,7 +699,7 @@ FetchPickAndPlaceGoal-v0:
   gradient_penalty_freq: 5
   critic_updates_per_step: 5
   rollout_planning_freq: 10
-  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform'}
+  dynamics_kwargs: {target: 'segment', stop_metric: 'weighted_mse', eval_every: 5, patience: 4, max_updates: null, weight_decay: 0.0, normalize_targets: false, sample_noise: 'uniform', nll_beta: 0.0, max_logvar: 0.5}
   target_update: 'critic'
   gradient_penalty_bound_scale: 0.00048828125
   critic_loss: 'huber'

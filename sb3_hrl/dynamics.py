@@ -21,7 +21,7 @@ from sb3_hrl.arguments import accepts_integral_floats
 
 MAX_LOGVAR = 0.5
 MIN_LOGVAR = -10.0
-"""Soft bounds of the predicted log-variance (the reference's values), in the units of the scaled targets."""
+"""The reference's soft bounds of the predicted log-variance."""
 AT_BOUND_MARGIN = 0.05
 """A predicted log-variance within this of either bound counts as saturated in ``logvar_at_bound``."""
 MIN_RELATIVE_MSE = 0.01
@@ -119,6 +119,14 @@ class DynamicsEnsemble(nn.Module):
     gets overconfident where the MSE keeps falling, with each member rolled back to its best check (as MBPO's
     ensembles are); and an L2 weight decay (MBPO's). ``max_updates`` bounds a round's effort.
 
+    A fourth setting is for heavy-tailed state changes, such as the Ant's joint velocities at contacts. The plain
+    Gaussian NLL weighs each row's error by its inverse predicted variance, so where the variance is high the
+    means stop being fitted; the variance then grows further, to the soft upper bound, where the raw output gets
+    almost no gradient and stays. beta-NLL (Seitzer et al., 2022) multiplies each row's NLL by its predicted
+    variance to the power ``nll_beta`` (not differentiated): it leaves each row's best variance where it was,
+    the squared error, but keeps every row's mean fitted. It is used with an upper bound of 2 (sigma = 2.7
+    spreads of the target), which the heavy tails need.
+
     :param state_dim: Size of the model state ``[observation, achieved_goal]``.
     :param action_dim: Size of the (normalised) action.
     :param n_members: Ensemble size B.
@@ -137,6 +145,9 @@ class DynamicsEnsemble(nn.Module):
         reference).
     :param normalize_targets: Standardise the state changes per output before fitting them.
     :param sample_noise: ``"gaussian"`` or ``"uniform"`` (the reference's one-sided noise, see ``SAMPLE_NOISES``).
+    :param nll_beta: Exponent of beta-NLL's per-row weight ``var^beta`` (0: the plain NLL, the reference's).
+    :param max_logvar: Upper soft bound of the predicted log-variance, in the units of the (scaled) targets.
+    :param min_logvar: Lower soft bound of the predicted log-variance.
     """
 
     @accepts_integral_floats("dynamics_kwargs[{!r}]")
@@ -154,9 +165,12 @@ class DynamicsEnsemble(nn.Module):
         eval_every: int = 1,
         patience: int = 5,
         stop_metric: str = "nll",
-        weight_decay: float = 5e-5,
+        weight_decay: float = 5e-4,
         normalize_targets: bool = True,
         sample_noise: str = "gaussian",
+        nll_beta: float = 0.5,
+        max_logvar: float = 2.0,
+        min_logvar: float = MIN_LOGVAR,
     ) -> None:
         super().__init__()
         counts = {"n_members": n_members, "hidden_size": hidden_size, "batch_size": batch_size, "max_epochs": max_epochs}
@@ -172,11 +186,18 @@ class DynamicsEnsemble(nn.Module):
             raise ValueError(f"Unknown dynamics_kwargs['sample_noise']={sample_noise!r}: use one of {SAMPLE_NOISES}.")
         if weight_decay < 0:
             raise ValueError(f"dynamics_kwargs['weight_decay'] must be >= 0, got {weight_decay}.")
+        if not 0.0 <= nll_beta <= 1.0:
+            raise ValueError(f"dynamics_kwargs['nll_beta'] must be in [0, 1], got {nll_beta}.")
+        if not min_logvar < max_logvar:
+            raise ValueError(
+                f"dynamics_kwargs['min_logvar'] must be below dynamics_kwargs['max_logvar'], got {min_logvar} and {max_logvar}."
+            )
         self.state_dim, self.action_dim, self.n_members = state_dim, action_dim, n_members
         self.batch_size, self.max_epochs, self.max_updates = batch_size, max_epochs, max_updates
         self.holdout_fraction, self.eval_every, self.patience = holdout_fraction, eval_every, patience
         self.stop_metric, self.weight_decay = stop_metric, weight_decay
         self.normalize_targets, self.sample_noise = normalize_targets, sample_noise
+        self.nll_beta, self.max_logvar, self.min_logvar = nll_beta, max_logvar, min_logvar
         in_dim = state_dim + action_dim
         self.layers = nn.ModuleList(
             [
@@ -215,8 +236,8 @@ class DynamicsEnsemble(nn.Module):
         for layer in self.layers[:-1]:
             x = F.silu(layer(x))
         mean, raw_logvar = self.layers[-1](x).chunk(2, dim=-1)
-        logvar = MAX_LOGVAR - F.softplus(MAX_LOGVAR - raw_logvar)
-        logvar = MIN_LOGVAR + F.softplus(logvar - MIN_LOGVAR)
+        logvar = self.max_logvar - F.softplus(self.max_logvar - raw_logvar)
+        logvar = self.min_logvar + F.softplus(logvar - self.min_logvar)
         return mean, logvar
 
     def sample_delta(self, state: th.Tensor, action: th.Tensor, generator: th.Generator) -> th.Tensor:
@@ -246,10 +267,13 @@ class DynamicsEnsemble(nn.Module):
         return th.max(th.min(state + self.sample_delta(state, action, generator), self.state_high), self.state_low)
 
     def loss(self, state: th.Tensor, action: th.Tensor, target: th.Tensor) -> th.Tensor:
-        """Training loss on member-major ``[B, batch, dim]`` rows of scaled targets: the Gaussian NLL summed over
+        """Training loss on member-major ``[B, batch, dim]`` rows of scaled targets: the (beta-)NLL summed over
         members, plus the weight decay."""
         mean, logvar = self(state, action)
-        loss = (((mean - target) ** 2) * (-logvar).exp() + logvar).mean(dim=(1, 2)).sum()
+        nll = ((mean - target) ** 2) * (-logvar).exp() + logvar
+        if self.nll_beta > 0:
+            nll = nll * (self.nll_beta * logvar.detach()).exp()
+        loss = nll.mean(dim=(1, 2)).sum()
         if self.weight_decay > 0:
             loss = loss + 0.5 * self.weight_decay * sum(layer.weight.pow(2).sum() for layer in self.layers)
         return loss
@@ -266,7 +290,7 @@ class DynamicsEnsemble(nn.Module):
                 mean, logvar = self(s.expand(self.n_members, *s.shape), a.expand(self.n_members, *a.shape))
                 squared = (mean - y) ** 2
                 weighted = squared * (-logvar).exp()
-                at_bound = (logvar > MAX_LOGVAR - AT_BOUND_MARGIN) | (logvar < MIN_LOGVAR + AT_BOUND_MARGIN)
+                at_bound = (logvar > self.max_logvar - AT_BOUND_MARGIN) | (logvar < self.min_logvar + AT_BOUND_MARGIN)
                 chunk = {"mse": squared, "weighted_mse": weighted, "nll": weighted + logvar, "at_bound": at_bound.float()}
                 for key, value in chunk.items():
                     sums[key] = sums.get(key, 0.0) + value.sum(dim=(1, 2))

@@ -35,7 +35,7 @@ GCMR = {
 }
 
 # Where the authors' code differs from the defaults (reference section 1.3 and 2), for the control preset: the
-# segment model with the code's training and one-sided sampling, the target networks moved after every critic
+# segment model with the code's training (plain NLL, log-variance cap 0.5) and one-sided sampling, the target networks moved after every critic
 # update, the penalty's bound divided by its 2048 probes, Huber TD losses with critic weight decay 1e-4, and the
 # low-level actor updated on every 5th critic iteration. The raw-unit noise and probes are per task (tasks.py).
 REFERENCE_CODE = {
@@ -48,6 +48,8 @@ REFERENCE_CODE = {
         "weight_decay": 0.0,
         "normalize_targets": False,
         "sample_noise": "uniform",
+        "nll_beta": 0.0,
+        "max_logvar": 0.5,
     },
     "target_update": "critic",
     "gradient_penalty_bound_scale": 1 / 2048,

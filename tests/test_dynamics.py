@@ -1,12 +1,12 @@
 """The dynamics ensemble: it fits, routes each sample to one member, carries gradients, and stays healthy over a
 run's warm-started rounds."""
 
-import gymnasium as gym
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch as th
 
-import sb3_hrl  # noqa: F401  (registers the tasks)
 from sb3_hrl.benchmark.dispatch import DispatchCounter
 from sb3_hrl.dynamics import DynamicsEnsemble, holdout_slots
 
@@ -87,6 +87,10 @@ def test_bad_settings_are_clear_errors() -> None:
         DynamicsEnsemble(3, 2, stop_metric="loss")
     with pytest.raises(ValueError, match="max_updates"):
         DynamicsEnsemble(3, 2, max_updates=0)
+    with pytest.raises(ValueError, match=r"nll_beta'\] must be in \[0, 1\], got 2"):
+        DynamicsEnsemble(3, 2, nll_beta=2)
+    with pytest.raises(ValueError, match=r"min_logvar'\] must be below dynamics_kwargs\['max_logvar'\], got 1.0 and 0.5"):
+        DynamicsEnsemble(3, 2, min_logvar=1.0, max_logvar=0.5)
     with pytest.raises(ValueError, match="at least one training and one held-out transition"):
         DynamicsEnsemble(3, 2).fit(th.zeros(1, 3), th.zeros(1, 2), th.zeros(1, 3), th.Generator())
 
@@ -183,53 +187,43 @@ def test_weight_decay_pulls_the_weights_toward_zero() -> None:
     assert th.allclose(decayed - plain, 0.1 * weight, atol=1e-6)
 
 
-def ant_stream(n: int, seed: int = 0) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-    """(state, action, state change) of AntMazeU-v0 that drift as a run's data does: uniform random actions for
-    the first 30%, then a noisy sinusoidal gait, then a bang-bang gait (saturated torques, as TD3 policies learn),
-    whose joint-velocity changes spread over twice as wide."""
-    env = gym.make("AntMazeU-v0")
-    rng = np.random.default_rng(seed)
-    obs, _ = env.reset(seed=seed)
-    rows: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
-    t, phase, amp, freq = 0, rng.uniform(0, 2 * np.pi, 8), rng.uniform(0.3, 1.0, 8), rng.uniform(0.5, 2.0)
-    while len(rows) < n:
-        progress = len(rows) / n
-        wave = np.sin(freq * t + phase)
-        if progress < 0.3:
-            action = rng.uniform(-1.0, 1.0, 8)
-        elif progress < 0.65:
-            action = np.clip(amp * wave + 0.3 * rng.normal(size=8), -1.0, 1.0)
-        else:
-            action = np.clip(np.sign(wave) + 0.1 * rng.normal(size=8), -1.0, 1.0)
-        state = np.concatenate([obs["observation"], obs["achieved_goal"]])
-        obs, _, terminated, truncated, _ = env.step(action.astype(np.float32))
-        rows.append((state, action, np.concatenate([obs["observation"], obs["achieved_goal"]]) - state))
-        t += 1
-        if terminated or truncated:
-            obs, _ = env.reset()
-            t, phase, amp, freq = 0, rng.uniform(0, 2 * np.pi, 8), rng.uniform(0.3, 1.0, 8), rng.uniform(0.5, 2.0)
-    env.close()
-    return tuple(th.as_tensor(np.array(column), dtype=th.float32) for column in zip(*rows))
+ANT_ROWS = Path(__file__).parent / "data" / "antmaze_u_rows.npz"
+"""Every 5th low-level transition (state, action, state change; float16) of the first 40k steps of an ACLG+GCMR
+learning run on AntMazeU-v0, in the order they were collected: random actions, then the learning policy's gait,
+whose joint-velocity changes are heavy-tailed (median kurtosis 15 over the outputs, some above 100)."""
 
 
-def test_twenty_warm_started_rounds_on_a_drifting_ant_stream_stay_healthy() -> None:
-    """The run's regime: a round every few thousand steps, warm-started, on the growing buffer, held out by slot.
-
-    The width and the bound on a round's Adam steps are cut to fit CI. The previous model (raw targets under a
-    fixed log-variance cap, an MSE early stop that ran most rounds to 50 epochs, a fresh holdout each round, no
-    weight decay) fails here: on this stream its weight norm grew from 39 to 164 over the first 17 rounds, and
-    was still growing."""
-    state, action, delta = ant_stream(8000)
-    model = DynamicsEnsemble(state.shape[1], action.shape[1], hidden_size=32, batch_size=128, max_updates=300)
+def twenty_rounds(**kwargs) -> list:
+    """The run's regime on those rows: a warm-started round on the growing buffer, held out by slot, 20 times.
+    The width and the bound on a round's Adam steps are cut to fit CI."""
+    rows = np.load(ANT_ROWS)
+    state, action, delta = (th.as_tensor(rows[key], dtype=th.float32) for key in ("state", "action", "delta"))
+    th.manual_seed(0)
+    model = DynamicsEnsemble(state.shape[1], action.shape[1], hidden_size=32, batch_size=128, max_updates=300, **kwargs)
     generator = th.Generator().manual_seed(0)
-    norms = []
+    healths = []
     for round_ in range(20):
         n = 2000 + 300 * round_
-        fit = model.fit(state[:n], action[:n], delta[:n], generator, holdout=holdout_slots(th.arange(n), 0.2))
-        assert 0.5 <= fit.health.calibration <= 2.0, (round_, fit.health)
-        assert fit.health.logvar_at_bound < 0.05, (round_, fit.health)
-        norms.append(fit.health.weight_norm)
-    assert norms[-1] < 2.0 * norms[0] and norms[-1] < 1.25 * norms[9], norms
+        healths.append(model.fit(state[:n], action[:n], delta[:n], generator, holdout=holdout_slots(th.arange(n), 0.2)).health)
+    return healths
+
+
+def test_twenty_warm_started_rounds_on_a_real_ant_stream_stay_healthy() -> None:
+    healths = twenty_rounds()
+    for round_, health in enumerate(healths):
+        assert 0.5 <= health.calibration <= 2.0, (round_, health)
+        assert health.logvar_at_bound < 0.05, (round_, health)
+    norms = [health.weight_norm for health in healths]
+    assert norms[-1] < 1.5 * norms[0] and norms[-1] < 1.1 * norms[9], norms
+
+
+def test_the_plain_nll_under_the_reference_cap_saturates_on_the_same_stream() -> None:
+    """Why the defaults use beta-NLL and a wider cap: the plain NLL under the reference's cap of 0.5 (the previous
+    defaults) stops fitting the means of the heavy-tailed outputs and pins their variance at the cap (measured:
+    9% of the held-out outputs at round 0, 15% at round 19, with the weight norm still growing)."""
+    healths = twenty_rounds(nll_beta=0.0, max_logvar=0.5, weight_decay=5e-5)
+    assert healths[-1].logvar_at_bound > 0.10 and healths[0].logvar_at_bound > 0.05
+    assert healths[-1].weight_norm > 1.5 * healths[0].weight_norm
 
 
 def test_uniform_sample_noise_is_one_sided() -> None:
