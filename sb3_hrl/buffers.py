@@ -72,6 +72,13 @@ class TensorRing:
     def rows(self, idx: th.Tensor) -> dict[str, th.Tensor]:
         return {name: store[idx] for name, store in self.data.items()}
 
+    def rewind(self, n: int) -> None:
+        """Hold only the first ``n`` rows ever added (their data stays, so rewinding forward restores the rest):
+        the buffer as it was earlier in a run. Only for a ring that has not wrapped around."""
+        if self.full or not 0 <= n <= self.capacity:
+            raise ValueError(f"Cannot rewind a ring of {len(self)} rows (full: {self.full}) to {n} rows.")
+        self.pos = n
+
     def to(self, device: th.device) -> None:
         self.device = th.device(device)
         self.data = {name: store.to(self.device) for name, store in self.data.items()}

@@ -19,6 +19,18 @@ def resident_mib() -> float:
     return int(Path("/proc/self/statm").read_text().split()[1]) * 4096 / 2**20
 
 
+def test_ring_rewinds_to_an_earlier_length_and_back() -> None:
+    ring = TensorRing(5, {"x": ((), th.float32)}, th.device("cpu"))
+    ring.add({"x": th.arange(4.0)})
+    ring.rewind(2)
+    assert len(ring) == 2 and ring.latest_indices(5).tolist() == [1, 0]
+    ring.rewind(4)
+    assert ring.rows(ring.latest_indices(4))["x"].tolist() == [3.0, 2.0, 1.0, 0.0]
+    ring.add({"x": th.arange(2.0)})
+    with pytest.raises(ValueError, match=r"Cannot rewind a ring of 5 rows \(full: True\)"):
+        ring.rewind(3)
+
+
 @pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="reads the resident set from /proc")
 def test_ring_memory_becomes_resident_only_as_rows_are_written() -> None:
     before = resident_mib()

@@ -1,0 +1,146 @@
+"""``python -m sb3_hrl.benchmark refit``: a GCMR run's dynamics-model training rounds, replayed on its saved replay
+buffer under other model settings.
+
+Whether a dynamics model stays healthy depends on the data it is fitted to, which a synthetic stream does not
+reproduce (the Ant's joint-velocity changes under a learning policy are far heavier-tailed than under random or
+scripted gaits). The command rewinds the run's buffer to each round's step (``--start``, then every ``--every``
+env steps, by default the model's own ``dynamics_start_step`` and ``dynamics_train_freq``), fits one fresh
+ensemble warm-started round after round exactly as a run does (``sb3_hrl.gcmr.training_rows`` and
+``train_round``), and records each round's health (``sb3_hrl.gcmr.HEALTH_COLUMNS``). ``--set KEY=VALUE``
+overrides a ``dynamics_kwargs`` key, so two calls compare settings on the same data. It writes ``<out>.csv``
+(one row per round) and ``<out>.json`` (command, settings, machine, summary).
+
+Example, the current defaults against the plain NLL under the reference's log-variance cap::
+
+    python -m sb3_hrl.benchmark refit --model logs/hier_td3/AntMazeU-v0_1/rl_model_40000_steps.zip \\
+        --replay-buffer logs/hier_td3/AntMazeU-v0_1/rl_model_replay_buffer_40000_steps.pkl --out refit/default
+    python -m sb3_hrl.benchmark refit ... --set nll_beta=0 --set max_logvar=0.5 --set weight_decay=5e-5 --out refit/plain_nll
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import torch as th
+
+from sb3_hrl import gcmr
+from sb3_hrl.benchmark.configs import parse_overrides
+from sb3_hrl.benchmark.explore import health_table
+from sb3_hrl.benchmark.speed import machine
+from sb3_hrl.dynamics import DynamicsEnsemble
+from sb3_hrl.hier_td3 import HierarchicalTD3
+
+
+def refit_rounds(model: HierarchicalTD3, overrides: dict[str, Any], steps: list[int], seed: int) -> list[dict[str, float]]:
+    """Health rows of a fresh ensemble (the model's ``dynamics_kwargs`` with ``overrides``) fitted at each of
+    ``steps`` to the model's replay buffer as it was then."""
+    buffers = model.replay_buffer
+    low, high = buffers.low.ring, buffers.high.ring
+    if low.full or high.full:
+        raise ValueError("The replay buffer has wrapped around: the rows of earlier steps are gone, so no round can be replayed.")
+    n_low, n_high = len(low), len(high)
+    kwargs = {**model.dynamics_kwargs, **overrides}
+    settings = {**gcmr.DYNAMICS_DATA_DEFAULTS, **{k: v for k, v in kwargs.items() if k in gcmr.DYNAMICS_DATA_DEFAULTS}}
+    model_kwargs = {k: v for k, v in kwargs.items() if k in gcmr.DYNAMICS_MODEL_KWARGS}
+    obs_dim, goal_dim, action_dim = model._dims
+    th.manual_seed(seed)
+    ensemble = DynamicsEnsemble(obs_dim + goal_dim, action_dim, **model_kwargs)
+    generator = th.Generator().manual_seed(seed)
+    history = []
+    try:
+        for step in steps:
+            low.rewind(step)
+            high.rewind(round(step * n_high / n_low))
+            if not gcmr.can_train(buffers, settings, ensemble.holdout_fraction):
+                continue
+            rows = gcmr.training_rows(buffers, settings, ensemble.holdout_fraction, generator)
+            history.append(gcmr.health_row(step, gcmr.train_round(ensemble, rows, generator)))
+    finally:
+        low.rewind(n_low)
+        high.rewind(n_high)
+    return history
+
+
+def summarise(history: list[dict[str, float]]) -> dict[str, float]:
+    """The figures the model's health is judged on, over every round."""
+    calibration = [row["calibration"] for row in history]
+    return {
+        "rounds": len(history),
+        "calibration_min": min(calibration),
+        "calibration_max": max(calibration),
+        "logvar_at_bound_max": max(row["logvar_at_bound"] for row in history),
+        "weight_norm_first": history[0]["weight_norm"],
+        "weight_norm_last": history[-1]["weight_norm"],
+        "holdout_mse_mean": sum(row["holdout_mse"] for row in history) / len(history),
+    }
+
+
+def command_line(args: argparse.Namespace) -> str:
+    words = ["python -m sb3_hrl.benchmark refit", f"--model {args.model}", f"--replay-buffer {args.replay_buffer}"]
+    words += [f"--start {args.start}"] if args.start is not None else []
+    words += [f"--every {args.every}"] if args.every is not None else []
+    words += [f"--seed {args.seed}", f"--threads {args.threads}"]
+    words += [f"--set {pair}" for pair in args.overrides] + [f"--out {args.out}"]
+    return " ".join(words)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--model", type=Path, required=True, help="A GCMR run's model zip (its settings and sizes).")
+    parser.add_argument("--replay-buffer", type=Path, required=True, help="The buffer saved with that model.")
+    parser.add_argument("--start", type=int, default=None, help="Step of the first round (default: the model's dynamics_start_step).")
+    parser.add_argument("--every", type=int, default=None, help="Env steps between rounds (default: the model's dynamics_train_freq).")
+    parser.add_argument("--seed", type=int, default=0, help="Seed of the ensemble's initialisation and draws (default: %(default)s).")
+    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default: %(default)s).")
+    parser.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="Override a dynamics_kwargs key."
+    )
+    parser.add_argument("--out", type=Path, required=True, help="Output prefix: writes <out>.csv and <out>.json.")
+
+
+def main(args: argparse.Namespace) -> int:
+    th.set_num_threads(args.threads)
+    overrides = parse_overrides(args.overrides)
+    known = gcmr.DYNAMICS_MODEL_KWARGS + tuple(gcmr.DYNAMICS_DATA_DEFAULTS)
+    unknown = sorted(set(overrides) - set(known))
+    if unknown:
+        raise SystemExit(f"--set {unknown}: not dynamics_kwargs keys; use {sorted(known)}.")
+    try:
+        model = HierarchicalTD3.load(args.model, device="cpu")
+        if not model.uses_dynamics:
+            raise ValueError(f"{args.model} trains no dynamics model (a GCMR preset does).")
+        model.load_replay_buffer(args.replay_buffer)
+    except (ValueError, FileNotFoundError) as error:
+        raise SystemExit(f"error: {error}") from None
+    start = model.dynamics_start_step if args.start is None else args.start
+    every = model.dynamics_train_freq if args.every is None else args.every
+    if start < 1 or every < 1:
+        raise SystemExit(f"--start and --every must be >= 1, got {start} and {every}.")
+    steps = list(range(start, len(model.replay_buffer.low.ring) + 1, every))
+    if not steps:
+        raise SystemExit(f"The buffer holds {len(model.replay_buffer.low.ring)} steps, fewer than --start {start}.")
+    started, start_machine = time.time(), machine()
+    try:
+        history = refit_rounds(model, overrides, steps, args.seed)
+    except ValueError as error:
+        raise SystemExit(f"error: {error}") from None
+    if not history:
+        raise SystemExit("No round had enough rows to train on.")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    lines = [",".join(gcmr.HEALTH_COLUMNS)] + [",".join(f"{row[c]:.6g}" for c in gcmr.HEALTH_COLUMNS) for row in history]
+    args.out.with_suffix(".csv").write_text("\n".join(lines) + "\n")
+    report = {
+        "command": command_line(args),
+        "dynamics_kwargs": {**model.dynamics_kwargs, **overrides},
+        "wall_s": time.time() - started,
+        "machine": {**start_machine, "load_average_end": os.getloadavg()},
+        "summary": summarise(history),
+    }
+    args.out.with_suffix(".json").write_text(json.dumps(report, indent=2, default=str) + "\n")
+    print(health_table(history))
+    print(json.dumps(report["summary"], indent=2))
+    return 0

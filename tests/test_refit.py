@@ -1,0 +1,47 @@
+"""``python -m sb3_hrl.benchmark refit``: a run's dynamics-model rounds replayed on its saved buffer."""
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from goal_envs import PlaneGoalEnv
+from sb3_hrl import HierarchicalTD3
+from sb3_hrl.benchmark.__main__ import main
+from test_gcmr import GCMR
+
+
+@pytest.fixture(scope="module")
+def gcmr_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    folder = tmp_path_factory.mktemp("gcmr_run")
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **GCMR)
+    model.learn(300)
+    model.save(folder / "model.zip")
+    model.save_replay_buffer(folder / "buffer.pkl")
+    return folder / "model.zip", folder / "buffer.pkl"
+
+
+def refit(run: tuple[Path, Path], out: Path, *extra: str) -> list[dict[str, str]]:
+    assert main(["refit", "--model", str(run[0]), "--replay-buffer", str(run[1]), "--out", str(out), *extra]) == 0
+    with out.with_suffix(".csv").open() as file:
+        return list(csv.DictReader(file))
+
+
+def test_refit_replays_a_round_at_each_step_and_applies_the_overrides(gcmr_run, tmp_path: Path, capsys) -> None:
+    default = refit(gcmr_run, tmp_path / "default")
+    assert [int(row["step"]) for row in default] == [150, 250]  # the model's dynamics_start_step and _train_freq
+    capped = refit(gcmr_run, tmp_path / "capped", "--set", "max_logvar=0.5", "--set", "nll_beta=0", "--every", "50")
+    assert [int(row["step"]) for row in capped] == [150, 200, 250, 300]
+    assert capped[0]["holdout_nll"] != default[0]["holdout_nll"]
+    report = json.loads((tmp_path / "capped.json").read_text())
+    assert report["dynamics_kwargs"]["max_logvar"] == 0.5 and report["summary"]["rounds"] == 4
+    assert "--set max_logvar=0.5" in report["command"] and "| step | holdout NLL |" in capsys.readouterr().out
+    loaded = HierarchicalTD3.load(gcmr_run[0])
+    loaded.load_replay_buffer(gcmr_run[1])
+    assert len(loaded.replay_buffer.low.ring) == 300  # the saved buffer is untouched
+
+
+def test_refit_names_a_key_that_is_not_a_dynamics_setting(gcmr_run, tmp_path: Path) -> None:
+    with pytest.raises(SystemExit, match=r"--set \['critic_loss'\]: not dynamics_kwargs keys"):
+        refit(gcmr_run, tmp_path / "bad", "--set", "critic_loss=huber")
