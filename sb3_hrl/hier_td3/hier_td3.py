@@ -170,8 +170,9 @@ class HierarchicalTD3(TD3):
         ``n_members`` (5), ``hidden_size`` (256), ``learning_rate`` (5e-3), ``batch_size`` (512), ``max_epochs``
         (50), ``max_updates`` (1000 Adam steps per round; ``None``: unbounded, the reference), ``holdout_fraction``
         (0.2), ``eval_every`` (1), ``patience`` (5), ``stop_metric`` (``"nll"``; the reference's
-        ``"weighted_mse"``), ``weight_decay`` (5e-5), ``normalize_targets`` (True), ``sample_noise``
-        (``"gaussian"``; the reference's ``"uniform"``); and of its data: ``target`` (``"one_step"``: (s_t, a_t)
+        ``"weighted_mse"``), ``weight_decay`` (5e-4), ``normalize_targets`` (True), ``sample_noise``
+        (``"gaussian"``; the reference's ``"uniform"``), ``nll_beta`` (0.5, beta-NLL; the reference's plain NLL: 0),
+        ``max_logvar`` (2.0; the reference's 0.5), ``min_logvar`` (-10); and of its data: ``target`` (``"one_step"``: (s_t, a_t)
         -> s_(t+1) - s_t from the low-level buffer; ``"segment"``: the reference code's (s_t, a_t) -> s_(t+c) -
         s_t from the high-level buffer, first action only), ``recent_samples`` (10,000) and ``max_samples``
         (50,000): past ``max_samples`` rows, a round uses the latest ``recent_samples`` plus ``max_samples`` drawn
