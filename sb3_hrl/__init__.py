@@ -8,6 +8,7 @@ from sb3_hrl.dynamics import DynamicsEnsemble
 from sb3_hrl.envs import register_tasks
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.hier_td3 import HierarchicalPolicy, HierarchicalState, HierarchicalTD3
+from sb3_hrl.version import __version__
 
 register_tasks()
 
@@ -21,4 +22,3 @@ __all__ = [
     "SubgoalScheme",
     "register_tasks",
 ]
-__version__ = "0.1.0"

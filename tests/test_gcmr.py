@@ -1,6 +1,7 @@
 """GCMR inside HierarchicalTD3: schedules, gating, logging, save/load and configuration errors."""
 
 import io
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -10,6 +11,7 @@ from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.logger import KVWriter, Logger
 
 from goal_envs import PlaneGoalEnv
+import sb3_hrl
 from sb3_hrl import DynamicsTrainingCallback, HierarchicalTD3, gcmr
 
 GCMR = dict(
@@ -109,7 +111,9 @@ def test_a_zip_saved_before_target_scaling_loads_as_it_ran_and_trains_on() -> No
     with zipfile.ZipFile(path) as archive:
         saved = th.load(io.BytesIO(archive.read("dynamics.pth")), weights_only=True)
     assert "target_std" not in saved
-    loaded = HierarchicalTD3.load(path, env=PlaneGoalEnv())
+    with pytest.warns(UserWarning, match="saved before sb3-hrl 0.2.0") as caught:
+        loaded = HierarchicalTD3.load(path, env=PlaneGoalEnv())
+    assert "dynamics_kwargs={'hidden_size': 16, 'max_epochs': 3, 'batch_size': 64, 'nll_beta': 0.0, 'max_logvar': 0.5" in str(caught[0].message)
     state = loaded.dynamics.state_dict()
     for key, value in saved.items():
         assert th.equal(state[key], value), key
@@ -117,6 +121,21 @@ def test_a_zip_saved_before_target_scaling_loads_as_it_ran_and_trains_on() -> No
     assert loaded.dynamics.is_trained and loaded.dynamics_history == []
     loaded.learn(100, reset_num_timesteps=False)
     assert [row["step"] for row in loaded.dynamics_history] == [350]
+
+
+@pytest.mark.filterwarnings("ignore:.*lies after the end")
+def test_a_zip_saved_before_0_2_keeps_its_dynamics_settings_when_load_is_given_them(tmp_path) -> None:
+    path = Path(__file__).parent / "data" / "gcmr_v0.1.0.zip"
+    previous = {**GCMR["dynamics_kwargs"], "nll_beta": 0.0, "max_logvar": 0.5, "weight_decay": 5e-5}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        loaded = HierarchicalTD3.load(path, env=PlaneGoalEnv(), dynamics_kwargs=previous)
+    assert (loaded.dynamics.nll_beta, loaded.dynamics.max_logvar, loaded.dynamics.weight_decay) == (0.0, 0.5, 5e-5)
+    loaded.save(tmp_path / "resaved.zip")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        again = HierarchicalTD3.load(tmp_path / "resaved.zip", env=PlaneGoalEnv())
+    assert again.sb3_hrl_version == sb3_hrl.__version__ and again.dynamics.max_logvar == 0.5
 
 
 @pytest.mark.filterwarnings("ignore:.*lies after the end")

@@ -33,10 +33,17 @@ from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_INTEGER_KWARGS, DYNAMI
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
-from sb3_hrl.hier_td3.save_util import POLICY_STATE_DICTS, auxiliary_networks, check_saved_model, write_atomically
+from sb3_hrl.hier_td3.save_util import (
+    POLICY_STATE_DICTS,
+    auxiliary_networks,
+    check_saved_model,
+    warn_changed_dynamics_defaults,
+    write_atomically,
+)
 from sb3_hrl.landmarks import LandmarkGraph, NoveltyQueue, RandomNetworkDistillation, select_coverage_landmarks
 from sb3_hrl.precision import PRECISIONS, resolve_precisions
 from sb3_hrl.relabel import CORRECTIONS, SOFT_RELABEL_NORMS, RelabelContext, soft_relabel
+from sb3_hrl.version import __version__
 
 SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 
@@ -369,6 +376,8 @@ class HierarchicalTD3(TD3):
                 "YAML file write it as a mapping, e.g. 'dynamics_kwargs: {hidden_size: 256}', not as a string)."
             )
         self.dynamics_kwargs = integral_arguments(DYNAMICS_INTEGER_KWARGS, dict(dynamics_kwargs or {}), "dynamics_kwargs[{!r}]")
+        # Saved with the model: a later release can tell which defaults a zip was trained with.
+        self.sb3_hrl_version = __version__
         self.dynamics_start_step = dynamics_start_step
         self.dynamics_train_freq = dynamics_train_freq
         self.gcmr_start_step = gcmr_start_step
@@ -1126,6 +1135,7 @@ class HierarchicalTD3(TD3):
             path.seek(0)
         defaults = {name: p.default for name, p in inspect.signature(cls.__init__).parameters.items()}
         check_saved_model(label, data, params or {}, kwargs, defaults)
+        warn_changed_dynamics_defaults(label, data, kwargs, defaults)
         kwargs = integral_arguments(integer_parameters(cls.__init__), kwargs)
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import pathlib
 import uuid
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -24,6 +25,9 @@ POLICY_STATE_DICTS = (
     "policy.low.critic_optimizer",
 )
 """The state dicts every model saves: both levels' networks and their four optimizers."""
+DYNAMICS_DEFAULTS_BEFORE_0_2 = {"nll_beta": 0.0, "max_logvar": 0.5, "weight_decay": 5e-5}
+"""The dynamics model's settings whose defaults changed in 0.2.0, with the values a zip saved before trained with
+(the weight decay was 0 before the model scaled its targets)."""
 FEATURE_SWITCHES = ("correction", "adjacency_coef", "landmark_loss", "gradient_penalty_coef", "rollout_planning_coef")
 """The arguments that decide which auxiliary networks a model has."""
 
@@ -66,6 +70,23 @@ def check_saved_model(
     if missing:
         entries = ", ".join(f"{name}.pth" for name in missing)
         raise ValueError(f"{path} lacks the entries {entries}: the file is incomplete or was edited; save the model again.")
+
+
+def warn_changed_dynamics_defaults(path: Any, data: dict[str, Any], overrides: dict[str, Any], defaults: dict[str, Any]) -> None:
+    """Warn when a zip saved before 0.2.0 (it records no ``sb3_hrl_version``) has a dynamics model whose settings
+    took a default that has changed since: it loads with the new default, which changes its predictions (the
+    log-variance cap) and its further training; the warning gives the ``load`` argument that keeps the old."""
+    saved = {key: data.get(key, defaults[key]) for key in FEATURE_SWITCHES}
+    if "sb3_hrl_version" in data or "dynamics" not in auxiliary_networks(saved) or "dynamics_kwargs" in overrides:
+        return
+    given = data.get("dynamics_kwargs") or {}
+    previous = {key: value for key, value in DYNAMICS_DEFAULTS_BEFORE_0_2.items() if key not in given}
+    if previous:
+        warnings.warn(
+            f"{path} was saved before sb3-hrl 0.2.0, whose dynamics-model defaults changed; it loads with the new ones. "
+            f"To keep the settings it trained with, load it with dynamics_kwargs={ {**given, **previous} !r}.",
+            stacklevel=3,
+        )
 
 
 def write_atomically(path: str | pathlib.Path, suffix: str, write: Callable[[pathlib.Path], None]) -> None:
