@@ -106,7 +106,7 @@ def _fill_missing_state(module: DynamicsEnsemble, state_dict: dict[str, Any], pr
 
 
 class DynamicsEnsemble(nn.Module):
-    """B probabilistic members ``(s, a) -> N(mu, diag(sigma^2))`` over ``s' - s``, trained by Gaussian NLL.
+    """B probabilistic members ``(s, a) -> N(mu, diag(sigma^2))`` over ``s' - s``, trained by (beta-)Gaussian NLL.
 
     Inputs are standardised with statistics refit at every training round; so are the targets (unless
     ``normalize_targets=False``, the reference's raw state changes). Both are buffers, saved with the weights.
@@ -117,7 +117,8 @@ class DynamicsEnsemble(nn.Module):
     velocity changes spread wider than the reference's cap of sigma = 1.28, so those outputs sit at it, where
     the soft cap leaves no gradient); early stopping on the held-out NLL, which turns up as soon as the variance
     gets overconfident where the MSE keeps falling, with each member rolled back to its best check (as MBPO's
-    ensembles are); and an L2 weight decay (MBPO's). ``max_updates`` bounds a round's effort.
+    ensembles are); and an L2 weight decay (MBPO's; 5e-4 holds the weight norm level on the Ant's stream, where
+    5e-5 let it grow by half in 18k steps). ``max_updates`` bounds a round's effort.
 
     A fourth setting is for heavy-tailed state changes, such as the Ant's joint velocities at contacts. The plain
     Gaussian NLL weighs each row's error by its inverse predicted variance, so where the variance is high the

@@ -3,10 +3,11 @@ buffer under other model settings.
 
 Whether a dynamics model stays healthy depends on the data it is fitted to, which a synthetic stream does not
 reproduce (the Ant's joint-velocity changes under a learning policy are far heavier-tailed than under random or
-scripted gaits). The command rewinds the run's buffer to each round's step (``--start``, then every ``--every``
-env steps, by default the model's own ``dynamics_start_step`` and ``dynamics_train_freq``), fits one fresh
-ensemble warm-started round after round exactly as a run does (``sb3_hrl.gcmr.training_rows`` and
-``train_round``), and records each round's health (``sb3_hrl.gcmr.HEALTH_COLUMNS``). ``--set KEY=VALUE``
+scripted gaits). The command rewinds the run's buffers to each round's step (``--start``, then every
+``--every`` env steps, by default the model's own ``dynamics_start_step`` and ``dynamics_train_freq``; the
+high level's buffer to the same share of its segments), fits one fresh ensemble warm-started round after round
+exactly as a run does (``sb3_hrl.gcmr.training_rows`` and ``train_round``), and records each round's health
+(``sb3_hrl.gcmr.HEALTH_COLUMNS``). ``--set KEY=VALUE``
 overrides a ``dynamics_kwargs`` key, so two calls compare settings on the same data. It writes ``<out>.csv``
 (one row per round) and ``<out>.json`` (command, settings, machine, summary).
 
