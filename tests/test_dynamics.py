@@ -237,3 +237,22 @@ def test_uniform_sample_noise_is_one_sided() -> None:
         mean = model.mean_delta(state, action)[0]
         below[noise] = float((model.sample_delta(state, action, th.Generator().manual_seed(0)) < mean - 1e-6).float().mean())
     assert below["uniform"] == 0.0 and 0.3 < below["gaussian"] < 0.7
+
+
+def test_beta_nll_keeps_the_best_variance_and_weights_the_mean_by_the_variance() -> None:
+    """beta-NLL's weight var^beta is not differentiated: the log-variance's gradient still vanishes where the
+    variance equals the squared error, and the mean's gradient is the plain NLL's times var^beta."""
+    grads = {}
+    for beta in (0.0, 0.5):
+        model = DynamicsEnsemble(1, 1, n_members=1, hidden_size=4, nll_beta=beta, weight_decay=0.0)
+        with th.no_grad():
+            model.layers[-1].weight.zero_()
+            model.layers[-1].bias[:] = th.tensor([0.0, 0.0])  # mean 0, raw log-variance 0
+        model.zero_grad()
+        logvar = float(model(th.zeros(1, 1, 1), th.zeros(1, 1, 1))[1])
+        target = th.full((1, 1, 1), float(np.exp(0.5 * logvar)))  # squared error = the predicted variance
+        model.loss(th.zeros(1, 1, 1), th.zeros(1, 1, 1), target).backward()
+        grads[beta] = model.layers[-1].bias.grad[0, 0].clone()
+    assert abs(float(grads[0.5][1])) < 1e-6 and abs(float(grads[0.0][1])) < 1e-6
+    assert float(grads[0.5][0]) == pytest.approx(float(grads[0.0][0]) * np.exp(0.5 * logvar), rel=1e-5)
+    assert abs(float(grads[0.0][0])) > 0.1
