@@ -249,7 +249,7 @@ def test_beta_nll_keeps_the_best_variance_and_weights_the_mean_by_the_variance()
             model.layers[-1].weight.zero_()
             model.layers[-1].bias[:] = th.tensor([0.0, 0.0])  # mean 0, raw log-variance 0
         model.zero_grad()
-        logvar = float(model(th.zeros(1, 1, 1), th.zeros(1, 1, 1))[1])
+        logvar = float(model(th.zeros(1, 1, 1), th.zeros(1, 1, 1))[1].detach())
         target = th.full((1, 1, 1), float(np.exp(0.5 * logvar)))  # squared error = the predicted variance
         model.loss(th.zeros(1, 1, 1), th.zeros(1, 1, 1), target).backward()
         grads[beta] = model.layers[-1].bias.grad[0, 0].clone()
