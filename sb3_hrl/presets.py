@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from sb3_hrl.dynamics import MAX_LOGVAR
 from sb3_hrl.envs.tasks import TASKS, Hyperparams, Task
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
@@ -49,7 +50,7 @@ REFERENCE_CODE = {
         "normalize_targets": False,
         "sample_noise": "uniform",
         "nll_beta": 0.0,
-        "max_logvar": 0.5,
+        "max_logvar": MAX_LOGVAR,
     },
     "target_update": "critic",
     "gradient_penalty_bound_scale": 1 / 2048,

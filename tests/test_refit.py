@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from goal_envs import PlaneGoalEnv
-from sb3_hrl import HierarchicalTD3
+from sb3_hrl import HierarchicalTD3, gcmr
 from sb3_hrl.benchmark.__main__ import main
 from test_gcmr import GCMR
 
@@ -28,8 +28,12 @@ def refit(run: tuple[Path, Path], out: Path, *extra: str) -> list[dict[str, str]
         return list(csv.DictReader(file))
 
 
-def test_refit_replays_a_round_at_each_step_and_applies_the_overrides(gcmr_run, tmp_path: Path, capsys) -> None:
+def test_refit_replays_a_round_at_each_step_and_applies_the_overrides(gcmr_run, tmp_path: Path, capsys, monkeypatch) -> None:
+    seen = []
+    training_rows = gcmr.training_rows
+    monkeypatch.setattr(gcmr, "training_rows", lambda buffers, *args: seen.append(len(buffers.low)) or training_rows(buffers, *args))
     default = refit(gcmr_run, tmp_path / "default")
+    assert seen == [150, 250]  # each round reads the buffer as it was at its step
     assert [int(row["step"]) for row in default] == [150, 250]  # the model's dynamics_start_step and _train_freq
     capped = refit(gcmr_run, tmp_path / "capped", "--set", "max_logvar=0.5", "--set", "nll_beta=0", "--every", "50")
     assert [int(row["step"]) for row in capped] == [150, 200, 250, 300]

@@ -48,9 +48,9 @@ def refit_rounds(model: HierarchicalTD3, overrides: dict[str, Any], steps: list[
     kwargs = {**model.dynamics_kwargs, **overrides}
     settings = {**gcmr.DYNAMICS_DATA_DEFAULTS, **{k: v for k, v in kwargs.items() if k in gcmr.DYNAMICS_DATA_DEFAULTS}}
     model_kwargs = {k: v for k, v in kwargs.items() if k in gcmr.DYNAMICS_MODEL_KWARGS}
-    obs_dim, goal_dim, action_dim = model._dims
-    th.manual_seed(seed)
-    ensemble = DynamicsEnsemble(obs_dim + goal_dim, action_dim, **model_kwargs)
+    with th.random.fork_rng(devices=[]):  # the initialisation is seeded without touching the caller's RNG
+        th.manual_seed(seed)
+        ensemble = DynamicsEnsemble(model.dynamics.state_dim, model.dynamics.action_dim, **model_kwargs)
     generator = th.Generator().manual_seed(seed)
     history = []
     try:

@@ -14,6 +14,7 @@ import warnings
 from collections.abc import Callable
 from typing import Any
 
+from sb3_hrl.dynamics import MAX_LOGVAR
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy
 from sb3_hrl.relabel import MODEL_CORRECTIONS
 
@@ -25,7 +26,7 @@ POLICY_STATE_DICTS = (
     "policy.low.critic_optimizer",
 )
 """The state dicts every model saves: both levels' networks and their four optimizers."""
-DYNAMICS_DEFAULTS_BEFORE_0_2 = {"nll_beta": 0.0, "max_logvar": 0.5, "weight_decay": 5e-5}
+DYNAMICS_DEFAULTS_BEFORE_0_2 = {"nll_beta": 0.0, "max_logvar": MAX_LOGVAR, "weight_decay": 5e-5}
 """The dynamics model's settings whose defaults changed in 0.2.0, with the values a zip saved before trained with
 (the weight decay was 0 before the model scaled its targets)."""
 FEATURE_SWITCHES = ("correction", "adjacency_coef", "landmark_loss", "gradient_penalty_coef", "rollout_planning_coef")
