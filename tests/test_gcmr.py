@@ -136,6 +136,9 @@ def test_a_zip_saved_before_0_2_keeps_its_dynamics_settings_when_load_is_given_t
         warnings.simplefilter("error", UserWarning)
         again = HierarchicalTD3.load(tmp_path / "resaved.zip", env=PlaneGoalEnv())
     assert again.sb3_hrl_version == sb3_hrl.__version__ and again.dynamics.max_logvar == 0.5
+    partial = {key: value for key, value in previous.items() if key != "max_logvar"}
+    with pytest.warns(UserWarning, match=r"dynamics_kwargs=\{.*'max_logvar': 0.5\}"):
+        HierarchicalTD3.load(path, env=PlaneGoalEnv(), dynamics_kwargs=partial)
 
 
 @pytest.mark.filterwarnings("ignore:.*lies after the end")

@@ -76,11 +76,12 @@ def check_saved_model(
 def warn_changed_dynamics_defaults(path: Any, data: dict[str, Any], overrides: dict[str, Any], defaults: dict[str, Any]) -> None:
     """Warn when a zip saved before 0.2.0 (it records no ``sb3_hrl_version``) has a dynamics model whose settings
     took a default that has changed since: it loads with the new default, which changes its predictions (the
-    log-variance cap) and its further training; the warning gives the ``load`` argument that keeps the old."""
+    log-variance cap) and its further training; the warning gives the ``load`` argument that keeps the old.
+    ``dynamics_kwargs`` given to ``load`` replace the saved ones, so the keys they leave out are checked."""
     saved = {key: data.get(key, defaults[key]) for key in FEATURE_SWITCHES}
-    if "sb3_hrl_version" in data or "dynamics" not in auxiliary_networks(saved) or "dynamics_kwargs" in overrides:
+    if "sb3_hrl_version" in data or "dynamics" not in auxiliary_networks(saved):
         return
-    given = data.get("dynamics_kwargs") or {}
+    given = overrides.get("dynamics_kwargs", data.get("dynamics_kwargs")) or {}
     previous = {key: value for key, value in DYNAMICS_DEFAULTS_BEFORE_0_2.items() if key not in given}
     if previous:
         warnings.warn(
