@@ -661,7 +661,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "evaluation and resumed when interrupted) or td3_her (plain zoo TD3, restarted when interrupted) "
         "(default: %(default)s).",
     )
-    parser.add_argument("--seeds", type=int, default=3, help="Seeds 0 .. N-1 per configuration (default: %(default)s).")
+    parser.add_argument("--seeds", type=int, default=3, help="Seeds per configuration (default: %(default)s).")
+    parser.add_argument(
+        "--first-seed",
+        type=int,
+        default=0,
+        help="The seeds are S .. S+N-1 for --first-seed S and --seeds N: add seeds to a set without rerunning the "
+        "first ones (default: %(default)s).",
+    )
     parser.add_argument("--steps", type=int, default=100_000, help="Training steps per run (default: %(default)s).")
     parser.add_argument("--eval-freq", type=int, default=5000, help="Steps between evaluations (default: %(default)s).")
     parser.add_argument("--eval-episodes", type=int, default=10, help="Episodes per evaluation (default: %(default)s).")
@@ -701,6 +708,8 @@ def main(args: argparse.Namespace) -> int:
     if min(args.seeds, args.steps, args.eval_freq, args.eval_episodes, args.threads) < 1 or args.eval_freq > args.steps:
         raise SystemExit("--seeds, --steps, --eval-freq, --eval-episodes and --threads must be >= 1, and --eval-freq "
                          "at most --steps.")
+    if args.first_seed < 0:
+        raise SystemExit(f"--first-seed must be >= 0, got {args.first_seed}.")
     schedule = Schedule(args.steps, args.eval_freq, args.eval_episodes)
     args.out.mkdir(parents=True, exist_ok=True)
     failed: dict[str, str] = {}
@@ -711,7 +720,8 @@ def main(args: argparse.Namespace) -> int:
         except PresetNotFoundError as exc:
             failed[name] = str(exc)
             print(f"skipping {name}: {exc}", file=sys.stderr)
-    runs = [Run(config, args.env, seed, args.out) for config in configs for seed in range(args.seeds)]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    runs = [Run(config, args.env, seed, args.out) for config in configs for seed in seeds]
     todo = [run for run in runs if not is_complete(run, schedule)]
     for run in runs:
         if run not in todo:
@@ -722,6 +732,7 @@ def main(args: argparse.Namespace) -> int:
             "--seeds", str(args.seeds), "--steps", str(args.steps), "--eval-freq", str(args.eval_freq),
             "--eval-episodes", str(args.eval_episodes), "--out", str(args.out), "--threads", str(args.threads),
         ]
+        + (["--first-seed", str(args.first_seed)] if args.first_seed else [])
         + (["--hyperparams", str(args.hyperparams)] if args.hyperparams is not None else [])
     )  # fmt: skip
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
