@@ -524,6 +524,11 @@ def test_results_table_summarises_each_configuration(tmp_path: Path, capsys: pyt
     assert row["wall time"] == "4.0 h, 4.0 h" and "2 cores, 1 thread(s)" in row["machine"]
     assert main(["results", "--env", ENV_ID, "--out", str(tmp_path)]) == 0
     assert "| hiro | 0, 1 | 120k |" in capsys.readouterr().out
+    # A seed still training: its steps and success per seed, not a mean over different points of training.
+    (tmp_path / f"{ENV_ID}_hiro_seed2.csv").write_text("\n".join([header, "30000,0,-1,0,3600", "60000,0.5,-1,0,7200"]) + "\n")
+    (row,) = summary_rows(ENV_ID, tmp_path)
+    assert row["steps"] == "120k, 120k, 60k" and row["first success"] == "90k, 120k, 60k"
+    assert row["success at the end"] == "1.00, 1.00, 0.50" and row["mean, last 50k"] == "1.00, 0.50, 0.25"
 
 
 def test_the_ray_launcher_names_its_install_and_an_unwritable_output_folder(tmp_path: Path, monkeypatch) -> None:

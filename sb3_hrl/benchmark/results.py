@@ -1,8 +1,10 @@
 """``python -m sb3_hrl.benchmark results``: the learning runs in a folder of ``learn`` results as one Markdown table.
 
-One row per configuration, from its runs' CSVs and JSONs: the seeds, the steps trained (the shortest seed's), the
-first evaluation with any success (per seed), the success rate at the last evaluation and its mean over the last
-50k steps (means over the seeds), the wall time (per seed) and the machine the run finished on.
+One row per configuration, from its runs' CSVs and JSONs: the seeds, the steps trained, the first evaluation with
+any success (per seed), the success rate at the last evaluation and its mean over the last 50k steps (means over
+the seeds), the wall time (per seed) and the machine the run finished on. Where the seeds stopped at different
+steps (one still training), the steps and both success columns are given per seed, since a mean over seeds at
+different points of training is no point of any curve.
 """
 
 from __future__ import annotations
@@ -50,20 +52,26 @@ def summary_rows(env_id: str, out: Path) -> list[dict[str, str]]:
         seeds = sorted(runs[config])
         curves = [read_csv(out / f"{env_id}_{config}_seed{seed}.csv") for seed in seeds]
         metas = [json.loads(path.read_text()) if path.is_file() else {} for path in (out / f"{env_id}_{config}_seed{s}.json" for s in seeds)]
-        steps = min(float(curve["steps"][-1]) for curve in curves)
+        ends = [float(curve["steps"][-1]) for curve in curves]
         first = []
         for curve in curves:
             hits = curve["steps"][curve["success_rate"] > 0]
             first.append(_steps(hits[0]) if len(hits) else "none")
         late = [curve["success_rate"][curve["steps"] > curve["steps"][-1] - LAST_STEPS].mean() for curve in curves]
+        end = [curve["success_rate"][-1] for curve in curves]
+        if len(set(ends)) == 1:
+            steps, end_rate, late_rate = _steps(ends[0]), f"{np.mean(end):.2f}", f"{np.mean(late):.2f}"
+        else:
+            steps = ", ".join(map(_steps, ends))
+            end_rate, late_rate = (", ".join(f"{value:.2f}" for value in values) for values in (end, late))
         rows.append(
             {
                 "configuration": config,
                 "seeds": ", ".join(map(str, seeds)),
-                "steps": _steps(steps),
+                "steps": steps,
                 "first success": ", ".join(first),
-                "success at the end": f"{np.mean([curve['success_rate'][-1] for curve in curves]):.2f}",
-                "mean, last 50k": f"{np.mean(late):.2f}",
+                "success at the end": end_rate,
+                "mean, last 50k": late_rate,
                 "wall time": ", ".join(_hours(curve["wall_time_s"][-1]) for curve in curves),
                 "machine": "; ".join(sorted({_machine(meta) for meta in metas})),
             }
