@@ -229,12 +229,13 @@ def test_learn_skips_finished_runs_and_plots_every_finished_run_of_the_folder(tm
 def test_learn_first_seed_adds_seeds_without_the_first_ones(tmp_path: Path, capsys) -> None:
     """Seed 1 is complete and seed 0 never ran: ``--first-seed 1`` plans seed 1 only, so nothing trains."""
     write_run(tmp_path, "hiro", 1, [1000, 2000], [0.0, 1.0])
-    args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "1", "--first-seed", "1", "--steps", "2000"]
-    assert main([*args, "--eval-freq", "1000", "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
+    args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "1", "--steps", "2000", "--eval-freq", "1000"]
+    args += ["--eval-episodes", "1", "--out", str(tmp_path)]
+    assert main([*args, "--first-seed", "1"]) == 0
     assert not (tmp_path / "zoo_logs").exists()
     assert f"{ENV_ID}_hiro_seed1: complete, skipped" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="--first-seed must be >= 0"):
-        main([*args[:-3], "-1", "--steps", "2000", "--eval-freq", "1000", "--out", str(tmp_path)])
+        main([*args, "--first-seed", "-1"])
 
 
 def test_evaluation_rows_from_zoo_logs(tmp_path: Path) -> None:

@@ -52,17 +52,17 @@ def summary_rows(env_id: str, out: Path) -> list[dict[str, str]]:
         seeds = sorted(runs[config])
         curves = [read_csv(out / f"{env_id}_{config}_seed{seed}.csv") for seed in seeds]
         metas = [json.loads(path.read_text()) if path.is_file() else {} for path in (out / f"{env_id}_{config}_seed{s}.json" for s in seeds)]
-        ends = [float(curve["steps"][-1]) for curve in curves]
+        last_steps = [float(curve["steps"][-1]) for curve in curves]
         first = []
         for curve in curves:
             hits = curve["steps"][curve["success_rate"] > 0]
             first.append(_steps(hits[0]) if len(hits) else "none")
         late = [curve["success_rate"][curve["steps"] > curve["steps"][-1] - LAST_STEPS].mean() for curve in curves]
         end = [curve["success_rate"][-1] for curve in curves]
-        if len(set(ends)) == 1:
-            steps, end_rate, late_rate = _steps(ends[0]), f"{np.mean(end):.2f}", f"{np.mean(late):.2f}"
+        if len(set(last_steps)) == 1:
+            steps, end_rate, late_rate = _steps(last_steps[0]), f"{np.mean(end):.2f}", f"{np.mean(late):.2f}"
         else:
-            steps = ", ".join(map(_steps, ends))
+            steps = ", ".join(map(_steps, last_steps))
             end_rate, late_rate = (", ".join(f"{value:.2f}" for value in values) for values in (end, late))
         rows.append(
             {
