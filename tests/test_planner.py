@@ -9,7 +9,7 @@ import torch as th
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main as benchmark_main
 from sb3_hrl.benchmark.explore import MazeDistance
-from sb3_hrl.benchmark.planner import blocked, check_plan, report
+from sb3_hrl.benchmark.planner import blocked, check_plan, check_subgoals, report
 from sb3_hrl.envs import TASKS
 from sb3_hrl.landmarks import LandmarkGraph
 from test_plot import TINY
@@ -65,12 +65,37 @@ def test_a_leg_is_blocked_when_the_maze_doubles_back() -> None:
     assert blocked(starts, ends, TASK).tolist() == [True, False, False]  # the last only clips the wall's corner
 
 
+def test_subgoals_are_measured_against_the_planners_choice() -> None:
+    """A subgoal toward the planner's choice has cosine 1, one away from it -1; the motion is split into its length
+    and its part along the subgoal."""
+    graph = LandmarkGraph()
+    graph.build(th.zeros(len(LANDMARKS), 1), LANDMARKS, maze_value, clip_value=-38.0)
+    obs, ag, goal = th.zeros(1, 1), STUCK[None], GOAL[None]
+    choice, _ = graph.select(obs, ag, goal, maze_value, -38.0, -10.0)
+    toward = (choice - ag) / th.linalg.vector_norm(choice - ag)
+    sideways = th.stack([-toward[:, 1], toward[:, 0]], dim=1)
+
+    def subgoals(direction: th.Tensor, motion: th.Tensor):
+        return check_subgoals(graph, obs, ag, goal, ag + 0.5 * direction, ag + motion, maze_value, -38.0, -10.0)
+
+    follows = subgoals(toward, 0.2 * toward)
+    assert follows.n_subgoals == 1 and follows.cosine == pytest.approx(1.0) and follows.length == pytest.approx(0.5)
+    assert follows.offset == pytest.approx((0.5 * toward[0]).numpy()) and follows.moved == pytest.approx(0.2)
+    assert follows.along == pytest.approx(0.2)
+    ignores = subgoals(-toward, 0.1 * sideways)
+    assert ignores.cosine == pytest.approx(-1.0) and ignores.moved == pytest.approx(0.1)
+    assert ignores.along == pytest.approx(0.0, abs=1e-6)
+
+
 def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path: Path, capsys) -> None:
     model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", **TINY).learn(400)
     model.save(tmp_path / "model.zip")
     assert benchmark_main(["planner", "--env", "PointMazeU-v0", "--model", str(tmp_path / "model.zip"), "--steps", "20"]) == 0
     out = capsys.readouterr().out
     assert "at step 20 of an evaluation episode" in out and "the goal's best incoming edge: from (" in out
+    assert "subgoals: 2, median offset (" in out  # a decision every subgoal_freq = 10 steps
+    with pytest.raises(SystemExit, match="--steps must be at least 1"):
+        benchmark_main(["planner", "--env", "PointMazeU-v0", "--model", str(tmp_path / "model.zip"), "--steps", "0"])
     hiro = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", subgoal_range=10.0, policy_kwargs=dict(net_arch=[8]))
     hiro.save(tmp_path / "hiro.zip")
     with pytest.raises(SystemExit, match="no landmark graph"):

@@ -13,7 +13,11 @@ be one straight across it. The report says, at that state:
   level, walking toward its subgoal, cannot make them;
 - ``landmarks``: how many there are and how many are closer to the goal through the maze than the state;
 - ``edges``: how many landmark-landmark edges survived the pruning and how many of them are blocked, and the
-  goal's best incoming edge (kept by the pruning whatever its value): where from, its value, whether blocked.
+  goal's best incoming edge (kept by the pruning whatever its value): where from, its value, whether blocked;
+- ``subgoals``: whether the high level followed the planner over the episode: the median offset of its subgoals,
+  the median cosine between each offset and the direction to the planner's choice at that state, and how far the
+  achieved goal moved while each subgoal was held (in all, and along the subgoal). A policy can walk slowly
+  along a wall with a sound plan when its subgoals point elsewhere, e.g. straight at the goal behind the wall.
 
 Example, on a zoo checkpoint::
 
@@ -57,6 +61,18 @@ class PlanCheck:
     goal_edge_from: np.ndarray
     goal_edge_value: float
     goal_edge_blocked: bool
+
+
+@dataclass(frozen=True)
+class SubgoalCheck:
+    """The high level's subgoals over an episode against the planner's choices (see the module docstring)."""
+
+    n_subgoals: int
+    offset: np.ndarray
+    length: float
+    cosine: float
+    moved: float
+    along: float
 
 
 def blocked(starts: np.ndarray, ends: np.ndarray, task: MazeSpec) -> np.ndarray:
@@ -124,6 +140,54 @@ def check_plan(
     )
 
 
+@th.no_grad()
+def check_subgoals(
+    graph: LandmarkGraph,
+    obs: th.Tensor,
+    ag: th.Tensor,
+    goal: th.Tensor,
+    target: th.Tensor,
+    reached: th.Tensor,
+    value_fn: ValueFn,
+    clip_value: float,
+    goal_threshold: float,
+) -> SubgoalCheck:
+    """Medians over an episode's ``D`` subgoal decisions of how each subgoal relates to the planner and to the motion.
+
+    :param obs: The observations at the decisions [D, o].
+    :param ag: The achieved goals there [D, g].
+    :param goal: The final goals [D, g].
+    :param target: Where each subgoal pointed, in goal units [D, g] (``SubgoalScheme.target``).
+    :param reached: The achieved goal when the subgoal was replaced or the episode ended [D, g].
+    :param value_fn: The low-level value the graph was built with.
+    :param clip_value: The model's ``landmark_clip_value``.
+    :param goal_threshold: The model's ``landmark_goal_threshold``.
+    """
+    choice, _ = graph.select(obs, ag, goal, value_fn, clip_value, goal_threshold)
+    offset = target - ag
+    length = th.linalg.vector_norm(offset, dim=1)
+    unit = offset / length.clamp(min=1e-6)[:, None]
+    cosine = th.nn.functional.cosine_similarity(offset, choice - ag, dim=1, eps=1e-6)
+    motion = reached - ag
+    return SubgoalCheck(
+        n_subgoals=len(ag),
+        offset=offset.median(dim=0).values.cpu().numpy().astype(float),
+        length=float(length.median()),
+        cosine=float(cosine.median()),
+        moved=float(th.linalg.vector_norm(motion, dim=1).median()),
+        along=float((motion * unit).sum(dim=1).median()),
+    )
+
+
+def report_subgoals(check: SubgoalCheck) -> str:
+    """The subgoal check as a line of text."""
+    offset = ", ".join(f"{value:.2f}" for value in check.offset)
+    return (
+        f"subgoals: {check.n_subgoals}, median offset ({offset}) of length {check.length:.2f}, median cosine to the "
+        f"planner's choice {check.cosine:.2f}; moved {check.moved:.2f} per subgoal, {check.along:.2f} along it"
+    )
+
+
 def report(check: PlanCheck) -> str:
     """The check as lines of text."""
     def xy(point: np.ndarray) -> str:
@@ -154,6 +218,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     from sb3_hrl import HierarchicalTD3
 
+    if args.steps is not None and args.steps < 1:
+        raise SystemExit(f"error: --steps must be at least 1 (the first step proposes the first subgoal), got {args.steps}.")
     try:
         task = maze_task(args.env, "the check measures the plan against the maze's walls")
         model = HierarchicalTD3.load(args.model, device="cpu")
@@ -164,14 +230,30 @@ def main(args: argparse.Namespace) -> int:
         env = model_env(model, args.env)
         obs, _ = env.reset(seed=args.seed)
         state, start, done, steps = None, np.ones(1, dtype=bool), False, 0
+        decisions, targets = [], []
         while not done and (args.steps is None or steps < args.steps):
             action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
+            if state.steps[0] == 1:
+                decisions.append({key: np.array(value) for key, value in obs.items()})
+                targets.append(model.subgoal_scheme.target(state.subgoal[0], state.achieved_goal[0]))
             obs, _, terminated, truncated, _ = env.step(action)
             start, done, steps = np.zeros(1, dtype=bool), terminated or truncated, steps + 1
         env.close()
     except (ValueError, NoLandmarksError) as error:
         raise SystemExit(f"error: {error}") from None
     tensor = {key: th.as_tensor(value, dtype=th.float32) for key, value in obs.items()}
+    at = {key: th.as_tensor(np.stack([d[key] for d in decisions]), dtype=th.float32) for key in obs}
+    subgoals = check_subgoals(
+        model.landmark_graph,
+        at["observation"],
+        at["achieved_goal"],
+        at["desired_goal"],
+        th.as_tensor(np.stack(targets), dtype=th.float32),
+        th.cat([at["achieved_goal"][1:], tensor["achieved_goal"][None]]),
+        model.landmark_value,
+        model.landmark_clip_value,
+        model.landmark_goal_threshold,
+    )
     check = check_plan(
         model.landmark_graph,
         tensor["observation"],
@@ -184,4 +266,5 @@ def main(args: argparse.Namespace) -> int:
     )
     print(f"{args.env}, {args.model} at step {steps} of an evaluation episode:")
     print(report(check))
+    print(report_subgoals(subgoals))
     return 0
