@@ -152,7 +152,8 @@ def check_subgoals(
     clip_value: float,
     goal_threshold: float,
 ) -> SubgoalCheck:
-    """Medians over an episode's ``D`` subgoal decisions of how each subgoal relates to the planner and to the motion.
+    """Medians over an episode's ``D`` subgoal decisions of how each subgoal relates to the planner and to the motion
+    (``torch.median``: the lower of the two middle values when ``D`` is even).
 
     :param obs: The observations at the decisions [D, o].
     :param ag: The achieved goals there [D, g].
