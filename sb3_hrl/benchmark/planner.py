@@ -17,7 +17,7 @@ be one straight across it. The report says, at that state:
 - ``subgoals``: whether the high level followed the planner over the episode: the median offset of its subgoals,
   the median cosine between each offset and the direction to the planner's choice at that state, and how far the
   achieved goal moved while each subgoal was held (in all, and along the subgoal). A policy can walk slowly
-  along a wall with a sound plan when its subgoals point elsewhere, e.g. straight at the goal behind the wall.
+  along a wall with a sound plan when its subgoals point elsewhere, e.g. into that wall.
 
 Example, on a zoo checkpoint::
 
