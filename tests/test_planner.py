@@ -9,8 +9,9 @@ import torch as th
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main as benchmark_main
 from sb3_hrl.benchmark.explore import MazeDistance
-from sb3_hrl.benchmark.planner import blocked, check_plan, check_subgoals, report
+from sb3_hrl.benchmark.planner import blocked, check_critic, check_plan, check_subgoals, report, report_critic
 from sb3_hrl.envs import TASKS
+from sb3_hrl.guidance import landmark_guidance
 from sb3_hrl.landmarks import LandmarkGraph
 from test_plot import TINY
 
@@ -76,7 +77,7 @@ def test_subgoals_are_measured_against_the_planners_choice() -> None:
     sideways = th.stack([-toward[:, 1], toward[:, 0]], dim=1)
 
     def subgoals(direction: th.Tensor, motion: th.Tensor):
-        return check_subgoals(graph, obs, ag, goal, ag + 0.5 * direction, ag + motion, maze_value, -38.0, -10.0)
+        return check_subgoals(choice, ag, ag + 0.5 * direction, ag + motion)
 
     follows = subgoals(toward, 0.2 * toward)
     assert follows.n_subgoals == 1 and follows.cosine == pytest.approx(1.0) and follows.length == pytest.approx(0.5)
@@ -87,6 +88,27 @@ def test_subgoals_are_measured_against_the_planners_choice() -> None:
     assert ignores.along == pytest.approx(0.0, abs=1e-6)
 
 
+def test_a_wall_blind_critic_is_highest_toward_the_goal_and_the_landmark_term_toward_the_choice() -> None:
+    """A critic that scores a subgoal by its straight-line distance to the goal varies by 2 r over a ring of radius r
+    and is highest straight at the goal, through the wall; ACLG's term varies by 2 shift r (its mean over the two goal
+    dimensions of (shift +- r)^2) whatever the critic does."""
+    ag = th.stack([STUCK, STUCK - th.tensor([0.0, 1.0])])  # both straight below the goal
+    goal = GOAL.expand_as(ag)
+    east = ag + th.tensor([4.0, 0.0])  # the planner leads east along the first leg
+
+    def wall_blind(obs: th.Tensor, ag: th.Tensor, goal: th.Tensor, target: th.Tensor) -> th.Tensor:
+        return -th.linalg.vector_norm(goal - target, dim=1)
+
+    def aclg(ag: th.Tensor, choice: th.Tensor, target: th.Tensor) -> th.Tensor:
+        return landmark_guidance("aclg", ag, choice, target, 2.0, None, 0.0)
+
+    check = check_critic(wall_blind, aclg, th.zeros(2, 1), ag, goal, east, radius=1.0, n_directions=64)
+    assert check.q_spread == pytest.approx(2.0, abs=0.01) and check.landmark_spread == pytest.approx(4.0, abs=0.01)
+    assert check.goal_cosine == pytest.approx(1.0, abs=0.01) and check.choice_cosine < 0.3
+    assert check.best_direction[1] > 0.9  # north, into the wall
+    assert "Q1 spans 2.00" in report_critic(check) and "the landmark term spans 4.00" in report_critic(check)
+
+
 def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path: Path, capsys) -> None:
     model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", **TINY).learn(400)
     model.save(tmp_path / "model.zip")
@@ -94,6 +116,7 @@ def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path
     out = capsys.readouterr().out
     assert "at step 20 of an evaluation episode" in out and "the goal's best incoming edge: from (" in out
     assert "subgoals: 2, median offset (" in out  # a decision every subgoal_freq = 10 steps
+    assert "critic: over subgoals at distance 2.00 in every direction, Q1 spans " in out  # landmark_shift's default
     with pytest.raises(SystemExit, match="--steps must be at least 1"):
         benchmark_main(["planner", "--env", "PointMazeU-v0", "--model", str(tmp_path / "model.zip"), "--steps", "0"])
     hiro = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", subgoal_range=10.0, policy_kwargs=dict(net_arch=[8]))

@@ -17,7 +17,12 @@ be one straight across it. The report says, at that state:
 - ``subgoals``: whether the high level followed the planner over the episode: the median offset of its subgoals,
   the median cosine between each offset and the direction to the planner's choice at that state, and how far the
   achieved goal moved while each subgoal was held (in all, and along the subgoal). A policy can walk slowly
-  along a wall with a sound plan when its subgoals point elsewhere, e.g. into that wall.
+  along a wall with a sound plan when its subgoals point elsewhere, e.g. into that wall;
+- ``critic``: what the high-level actor's loss asks of a subgoal's direction at those decisions, for subgoals at the
+  pseudo-landmark's distance (``landmark_shift``) in every direction: how far the high-level critic's Q1 varies
+  with the direction and where it is highest (against the directions to the goal and to the planner's choice),
+  and how far the landmark term varies. A critic that has not yet learned the maze is nearly flat and highest
+  straight toward the goal, and the landmark term alone sets the subgoals.
 
 Example, on a zoo checkpoint::
 
@@ -28,6 +33,7 @@ Example, on a zoo checkpoint::
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +42,8 @@ import torch as th
 
 from sb3_hrl.benchmark.explore import MazeDistance
 from sb3_hrl.envs.tasks import TASKS, MazeSpec
+from sb3_hrl.guidance import landmark_guidance
+from sb3_hrl.hier_td3 import HierarchicalTD3
 from sb3_hrl.landmarks import LandmarkGraph, ValueFn, prune_edges
 from sb3_hrl.plot import NoLandmarksError, maze_task, model_env, planned_path, rebuild_landmarks
 
@@ -73,6 +81,24 @@ class SubgoalCheck:
     cosine: float
     moved: float
     along: float
+
+
+@dataclass(frozen=True)
+class CriticCheck:
+    """How the high-level actor's loss terms vary with a subgoal's direction (see the module docstring)."""
+
+    radius: float
+    q_spread: float
+    best_direction: np.ndarray
+    goal_cosine: float
+    choice_cosine: float
+    landmark_spread: float
+
+
+SubgoalValueFn = Callable[[th.Tensor, th.Tensor, th.Tensor, th.Tensor], th.Tensor]
+"""``(obs [N, o], ag [N, g], goal [N, g], target [N, g]) -> [N]``: the high level's Q1 of asking for ``target``."""
+GuidanceFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
+"""``(ag [N, g], choice [N, g], target [N, g]) -> []``: the weighted landmark term of the actor's loss (a mean)."""
 
 
 def blocked(starts: np.ndarray, ends: np.ndarray, task: MazeSpec) -> np.ndarray:
@@ -141,30 +167,15 @@ def check_plan(
 
 
 @th.no_grad()
-def check_subgoals(
-    graph: LandmarkGraph,
-    obs: th.Tensor,
-    ag: th.Tensor,
-    goal: th.Tensor,
-    target: th.Tensor,
-    reached: th.Tensor,
-    value_fn: ValueFn,
-    clip_value: float,
-    goal_threshold: float,
-) -> SubgoalCheck:
+def check_subgoals(choice: th.Tensor, ag: th.Tensor, target: th.Tensor, reached: th.Tensor) -> SubgoalCheck:
     """Medians over an episode's ``D`` subgoal decisions of how each subgoal relates to the planner and to the motion
     (``torch.median``: the lower of the two middle values when ``D`` is even).
 
-    :param obs: The observations at the decisions [D, o].
-    :param ag: The achieved goals there [D, g].
-    :param goal: The final goals [D, g].
+    :param choice: The planner's choice at each decision [D, g] (``LandmarkGraph.select``).
+    :param ag: The achieved goals at the decisions [D, g].
     :param target: Where each subgoal pointed, in goal units [D, g] (``SubgoalScheme.target``).
     :param reached: The achieved goal when the subgoal was replaced or the episode ended [D, g].
-    :param value_fn: The low-level value the graph was built with.
-    :param clip_value: The model's ``landmark_clip_value``.
-    :param goal_threshold: The model's ``landmark_goal_threshold``.
     """
-    choice, _ = graph.select(obs, ag, goal, value_fn, clip_value, goal_threshold)
     offset = target - ag
     length = th.linalg.vector_norm(offset, dim=1)
     unit = offset / length.clamp(min=1e-6)[:, None]
@@ -177,6 +188,87 @@ def check_subgoals(
         cosine=float(cosine.median()),
         moved=float(th.linalg.vector_norm(motion, dim=1).median()),
         along=float((motion * unit).sum(dim=1).median()),
+    )
+
+
+@th.no_grad()
+def check_critic(
+    value_fn: SubgoalValueFn,
+    guidance_fn: GuidanceFn,
+    obs: th.Tensor,
+    ag: th.Tensor,
+    goal: th.Tensor,
+    choice: th.Tensor,
+    radius: float,
+    n_directions: int = 16,
+) -> CriticCheck:
+    """The actor's loss terms over a ring of ``n_directions`` subgoal targets at ``radius`` around each of ``D``
+    decisions (maze goals: 2-D), averaged over the decisions: the spread (max - min over the ring) of Q1 and of the
+    landmark term, and the direction where Q1 is highest, against the decisions' mean directions to the goal and to
+    the planner's choice.
+
+    :param value_fn: The high level's Q1 of a subgoal target (:func:`subgoal_value`).
+    :param guidance_fn: The weighted landmark term (``landmark_coef`` times :func:`sb3_hrl.guidance.landmark_guidance`).
+    :param obs: The observations at the decisions [D, o].
+    :param ag: The achieved goals there [D, 2].
+    :param goal: The final goals [D, 2].
+    :param choice: The planner's choice at each decision [D, 2] (``LandmarkGraph.select``).
+    """
+    angles = th.arange(n_directions, dtype=ag.dtype) * (2.0 * np.pi / n_directions)
+    ring = th.stack([th.cos(angles), th.sin(angles)], dim=1)
+    targets = ag[:, None] + radius * ring[None]  # [D, K, 2]
+    n, k = targets.shape[:2]
+
+    def repeat(x: th.Tensor) -> th.Tensor:
+        return x.repeat_interleave(k, dim=0)
+
+    q = value_fn(repeat(obs), repeat(ag), repeat(goal), targets.reshape(n * k, -1)).reshape(n, k).mean(dim=0)
+    guidance = th.stack([guidance_fn(ag, choice, targets[:, i]) for i in range(k)])
+    best = ring[q.argmax()]
+
+    def cosine(to: th.Tensor) -> float:
+        mean = th.nn.functional.normalize(to - ag, dim=1).mean(dim=0)
+        return float(th.nn.functional.cosine_similarity(best, mean, dim=0, eps=1e-6))
+
+    return CriticCheck(
+        radius=float(radius),
+        q_spread=float(q.max() - q.min()),
+        best_direction=best.cpu().numpy().astype(float),
+        goal_cosine=cosine(goal),
+        choice_cosine=cosine(choice),
+        landmark_spread=float(guidance.max() - guidance.min()),
+    )
+
+
+def subgoal_value(model: HierarchicalTD3) -> SubgoalValueFn:
+    """The model's high-level Q1 of asking for a subgoal target (its actor's objective without the guidance terms)."""
+    scheme, policy = model.subgoal_scheme, model.policy
+
+    def value(obs: th.Tensor, ag: th.Tensor, goal: th.Tensor, target: th.Tensor) -> th.Tensor:
+        subgoal = target - ag if scheme.relative else target
+        return policy.high.critic.q1(policy.high_input(obs, ag, goal), scheme.to_unit(subgoal)).squeeze(-1)
+
+    return value
+
+
+def landmark_term(model: HierarchicalTD3) -> GuidanceFn:
+    """The model's weighted landmark term, as its high-level actor's loss adds it."""
+    kind, shift, coef = model.landmark_loss, model.landmark_shift, model.landmark_coef
+    psi, zeta = getattr(model, "adjacency_network", None), model.adjacency_zeta
+
+    def term(ag: th.Tensor, choice: th.Tensor, target: th.Tensor) -> th.Tensor:
+        return coef * landmark_guidance(kind, ag, choice, target, shift, psi, zeta)
+
+    return term
+
+
+def report_critic(check: CriticCheck) -> str:
+    """The critic check as a line of text."""
+    direction = ", ".join(f"{value:.2f}" for value in check.best_direction)
+    return (
+        f"critic: over subgoals at distance {check.radius:.2f} in every direction, Q1 spans {check.q_spread:.2f} and "
+        f"is highest toward ({direction}) (cosine {check.goal_cosine:.2f} to the goal, {check.choice_cosine:.2f} to the "
+        f"planner's choice); the landmark term spans {check.landmark_spread:.2f}"
     )
 
 
@@ -217,8 +309,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from sb3_hrl import HierarchicalTD3
-
     if args.steps is not None and args.steps < 1:
         raise SystemExit(f"error: --steps must be at least 1 (the first step proposes the first subgoal), got {args.steps}.")
     try:
@@ -244,16 +334,14 @@ def main(args: argparse.Namespace) -> int:
         raise SystemExit(f"error: {error}") from None
     tensor = {key: th.as_tensor(value, dtype=th.float32) for key, value in obs.items()}
     at = {key: th.as_tensor(np.stack([d[key] for d in decisions]), dtype=th.float32) for key in obs}
-    subgoals = check_subgoals(
-        model.landmark_graph,
-        at["observation"],
-        at["achieved_goal"],
-        at["desired_goal"],
-        th.as_tensor(np.stack(targets), dtype=th.float32),
-        th.cat([at["achieved_goal"][1:], tensor["achieved_goal"][None]]),
-        model.landmark_value,
-        model.landmark_clip_value,
-        model.landmark_goal_threshold,
+    at_obs, at_ag, at_goal = at["observation"], at["achieved_goal"], at["desired_goal"]
+    choice, _ = model.landmark_graph.select(
+        at_obs, at_ag, at_goal, model.landmark_value, model.landmark_clip_value, model.landmark_goal_threshold
+    )
+    reached = th.cat([at_ag[1:], tensor["achieved_goal"][None]])
+    subgoals = check_subgoals(choice, at_ag, th.as_tensor(np.stack(targets), dtype=th.float32), reached)
+    critic = check_critic(
+        subgoal_value(model), landmark_term(model), at_obs, at_ag, at_goal, choice, radius=model.landmark_shift
     )
     check = check_plan(
         model.landmark_graph,
@@ -268,4 +356,5 @@ def main(args: argparse.Namespace) -> int:
     print(f"{args.env}, {args.model} at step {steps} of an evaluation episode:")
     print(report(check))
     print(report_subgoals(subgoals))
+    print(report_critic(critic))
     return 0
