@@ -117,6 +117,9 @@ def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path
     assert "at step 20 of an evaluation episode" in out and "the goal's best incoming edge: from (" in out
     assert "subgoals: 2, median offset (" in out  # a decision every subgoal_freq = 10 steps
     assert "critic: over subgoals at distance 2.00 in every direction, Q1 spans " in out  # landmark_shift's default
+    other_goal = ["--model", str(tmp_path / "model.zip"), "--steps", "10", "--goal", "8", "0"]
+    assert benchmark_main(["planner", "--env", "PointMazeU-v0", *other_goal]) == 0
+    assert "goal (8.00, 0.00): direct value" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="--steps must be at least 1"):
         benchmark_main(["planner", "--env", "PointMazeU-v0", "--model", str(tmp_path / "model.zip"), "--steps", "0"])
     hiro = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", subgoal_range=10.0, policy_kwargs=dict(net_arch=[8]))

@@ -306,6 +306,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--replay-buffer", type=Path, help="Rebuild the landmarks from this buffer (saved with the model).")
     parser.add_argument("--steps", type=int, default=None, help="Check the state after this many steps (default: the episode's end).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the evaluation episode's reset.")
+    parser.add_argument(
+        "--goal",
+        type=float,
+        nargs=2,
+        metavar=("X", "Y"),
+        help="Run the episode toward this goal (default: the task's evaluation goal).",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -319,7 +326,7 @@ def main(args: argparse.Namespace) -> int:
         if model.landmark_graph is None or model.landmark_graph.n_landmarks == 0:
             raise NoLandmarksError(f"{args.model} has no landmark graph: pass --replay-buffer to rebuild it.")
         env = model_env(model, args.env)
-        obs, _ = env.reset(seed=args.seed)
+        obs, _ = env.reset(seed=args.seed, options=None if args.goal is None else {"goal": args.goal})
         state, start, done, steps = None, np.ones(1, dtype=bool), False, 0
         decisions, targets = [], []
         while not done and (args.steps is None or steps < args.steps):
