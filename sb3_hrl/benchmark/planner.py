@@ -22,7 +22,7 @@ be one straight across it. The report says, at that state:
   pseudo-landmark's distance (``landmark_shift``) in every direction: how far the high-level critic's Q1 varies
   with the direction and where it is highest (against the directions to the goal and to the planner's choice),
   and how far the landmark term varies. A critic that has not yet learned the maze is nearly flat and highest
-  straight toward the goal, and the landmark term alone sets the subgoals.
+  straight toward the goal, and the landmark term alone sets what the actor's loss asks for.
 
 Example, on a zoo checkpoint::
 
