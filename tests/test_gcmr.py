@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 import torch as th
-from stable_baselines3.common.callbacks import CallbackList
+from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
 from stable_baselines3.common.logger import KVWriter, Logger
 
 from goal_envs import PlaneGoalEnv
@@ -85,6 +85,17 @@ def test_the_dynamics_callback_is_added_once() -> None:
     model.learn(100, callback=CallbackList([own]))
     assert model.last_dynamics_fit == 90  # the given schedule (60, 90), not the model's
     assert model.dynamics.is_trained
+
+
+def test_a_checkpoint_holds_the_round_of_its_own_step_so_a_resume_keeps_the_schedule(tmp_path) -> None:
+    """The model's own schedules run before the user's callbacks: a checkpoint saved at a round's step already
+    holds that round, and the resumed run trains at 350 as an unbroken one would, not again at 251."""
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **GCMR)
+    model.learn(250, callback=CheckpointCallback(save_freq=250, save_path=str(tmp_path), name_prefix="ck"))
+    resumed = HierarchicalTD3.load(tmp_path / "ck_250_steps.zip", env=PlaneGoalEnv())
+    assert resumed.last_dynamics_fit == 250
+    resumed.learn(110, reset_num_timesteps=False)
+    assert [row["step"] for row in resumed.dynamics_history] == [150, 250, 350]
 
 
 def test_save_and_load_keep_the_ensemble_and_its_scaler(tmp_path) -> None:

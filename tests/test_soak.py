@@ -55,14 +55,14 @@ def test_soak_records_every_interval(soak_run) -> None:
     assert low[0] < low[1] < low[2]
     assert all(row["non_finite_weights"] == 0 and row["skipped_updates"] == 0 for row in rows)
     final = rows[-1]
-    # The graph was built after step 100 from the coverage landmarks; novelty ones join at the first episode end.
+    # The model's schedules run before the recorder's callback of the same step: the graph is built at step 100
+    # from the coverage landmarks (novelty ones join at the first episode end), and the dynamics model trains at
+    # 100 (its start step), 200 and 300; the penalty and the planning term apply once it is trained.
     assert final["landmarks"] == 4 and final["novelty_queue"] == 0
     assert final["adjacency_cells"] > 0 and final["adjacency_pairs"] > 0
-    assert rows[0]["landmarks"] == 0
-    # The model trains at steps 100 (its start step) and 200, after the recorder's callback of the same step; the
-    # penalty and the planning term run once it is trained.
-    assert [row["dynamics_fits"] for row in rows] == [0, 1, 2]
-    assert [row["gcmr_active"] for row in rows] == [0, 1, 1]
+    assert rows[0]["landmarks"] == 4
+    assert [row["dynamics_fits"] for row in rows] == [1, 2, 3]
+    assert [row["gcmr_active"] for row in rows] == [1, 1, 1]
 
 
 def test_soak_report(soak_run) -> None:

@@ -624,7 +624,10 @@ class HierarchicalTD3(TD3):
                 )
 
     def _init_callback(self, callback: MaybeCallback, progress_bar: bool = False) -> BaseCallback:
-        """Add the landmark and dynamics schedules of the features that are on, unless the user passed them."""
+        """Add the landmark and dynamics schedules of the features that are on, unless the user passed them.
+
+        They run before the user's callbacks, so a checkpoint saved at a step already holds that step's graph
+        refresh and model round, and a run resumed from it keeps the schedule of an unbroken one."""
         needed = []
         if self.landmark_loss is not None and not _contains_callback(callback, LandmarkGraphCallback):
             needed.append(LandmarkGraphCallback())
@@ -632,7 +635,7 @@ class HierarchicalTD3(TD3):
             needed.append(DynamicsTrainingCallback())
         if needed:
             given = [] if callback is None else list(callback) if isinstance(callback, list) else [callback]
-            callback = [*given, *needed]
+            callback = [*needed, *given]
         return super()._init_callback(callback, progress_bar)
 
     def _randn(self, *shape: int) -> th.Tensor:
