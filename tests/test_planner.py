@@ -9,10 +9,19 @@ import torch as th
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main as benchmark_main
 from sb3_hrl.benchmark.explore import MazeDistance
-from sb3_hrl.benchmark.planner import blocked, check_critic, check_plan, check_subgoals, report, report_critic
+from sb3_hrl.benchmark.planner import (
+    blocked,
+    check_critic,
+    check_plan,
+    check_subgoals,
+    landmark_term,
+    report,
+    report_critic,
+)
 from sb3_hrl.envs import TASKS
 from sb3_hrl.guidance import landmark_guidance
 from sb3_hrl.landmarks import LandmarkGraph
+from goal_envs import PlaneGoalEnv
 from test_plot import TINY
 
 TASK = TASKS["AntMazeU-v0"].env
@@ -107,6 +116,18 @@ def test_a_wall_blind_critic_is_highest_toward_the_goal_and_the_landmark_term_to
     assert check.goal_cosine == pytest.approx(1.0, abs=0.01) and check.choice_cosine < 0.3
     assert check.best_direction[1] > 0.9  # north, into the wall
     assert "Q1 spans 2.00" in report_critic(check) and "the landmark term spans 4.00" in report_critic(check)
+
+
+def test_the_landmark_term_is_weighted_and_shifted_as_the_model_sets() -> None:
+    """ACLG's term is coef x the mean over the goal dimensions of (target - pseudo-landmark)^2, with the
+    pseudo-landmark at shift along the way to the choice: 0 there, and 3 x 1.5^2 / 2 at ag itself."""
+    aclg = dict(landmark_loss="aclg", landmark_coef=3.0, landmark_shift=1.5)
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **aclg)
+    ag, choice = th.zeros(2, 2), th.tensor([[4.0, 0.0], [0.0, -4.0]])
+    pseudo = th.tensor([[1.5, 0.0], [0.0, -1.5]])
+    term = landmark_term(model)
+    assert term(ag, choice, pseudo).item() == pytest.approx(0.0, abs=1e-6)
+    assert term(ag, choice, ag).item() == pytest.approx(3.0 * 1.5**2 / 2)
 
 
 def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path: Path, capsys) -> None:
