@@ -75,6 +75,12 @@ def test_a_leg_is_blocked_when_the_maze_doubles_back() -> None:
     assert blocked(starts, ends, TASK).tolist() == [True, False, False]  # the last only clips the wall's corner
 
 
+def test_a_short_leg_beside_a_wall_is_not_blocked_by_the_grids_rounding() -> None:
+    """0.26 long above the inner wall's corner (6, 6), 0.5 through the maze on its 0.5 grid: free, not blocked."""
+    starts, ends = np.array([[6.22, 6.48], [0.0, 1.9]]), np.array([[6.0, 6.62], [0.0, 6.1]])
+    assert blocked(starts, ends, TASK).tolist() == [False, True]  # the second crosses the wall
+
+
 def test_subgoals_are_measured_against_the_planners_choice() -> None:
     """A subgoal toward the planner's choice has cosine 1, one away from it -1; the motion is split into its length
     and its part along the subgoal."""

@@ -103,14 +103,18 @@ GuidanceFn = Callable[[th.Tensor, th.Tensor, th.Tensor], th.Tensor]
 
 def blocked(starts: np.ndarray, ends: np.ndarray, task: MazeSpec) -> np.ndarray:
     """Whether each leg ``starts[i] -> ends[i]`` ([n, 2]) is blocked (see :data:`BLOCKED_RATIO`); a leg whose end
-    lies in a wall's footprint, where no maze distance is defined, counts as not blocked."""
+    lies in a wall's footprint, where no maze distance is defined, counts as not blocked.
+
+    The maze distance is first reduced by a grid square's diagonal, its rounding from the start to its square's
+    centre and along the grid, so that a leg a square or two long beside a wall is not counted for that rounding."""
     out = np.zeros(len(starts), dtype=bool)
     for end in np.unique(ends, axis=0):
         rows = np.all(ends == end, axis=1)
         try:
-            through_maze = MazeDistance(task, tuple(end))(starts[rows])
+            distance = MazeDistance(task, tuple(end))
         except ValueError:
             continue
+        through_maze = distance(starts[rows]) - np.sqrt(2.0) * distance.step
         out[rows] = through_maze > BLOCKED_RATIO * np.linalg.norm(starts[rows] - end, axis=1)
     return out
 
