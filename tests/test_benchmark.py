@@ -226,6 +226,14 @@ def test_learn_skips_finished_runs_and_plots_every_finished_run_of_the_folder(tm
     assert f"plot: {png} (hiro, aclg, td3_her)" in capsys.readouterr().out
 
 
+def test_the_mean_over_seeds_goes_on_with_the_seeds_that_ran_further() -> None:
+    short = (np.array([1000, 2000]), np.array([0.0, 0.5]))
+    long = (np.array([1000, 2000, 3000]), np.array([0.0, 1.0, 0.6]))
+    steps, mean, std, n_seeds = learn.mean_over_seeds([short, long])
+    assert steps.tolist() == [1000, 2000, 3000] and n_seeds.tolist() == [2, 2, 1]
+    assert mean.tolist() == [0.0, 0.75, 0.6] and std.tolist() == [0.0, 0.25, 0.0]
+
+
 def test_learn_first_seed_adds_seeds_without_the_first_ones(tmp_path: Path, capsys) -> None:
     """Seed 1 is complete and seed 0 never ran: ``--first-seed 1`` plans seed 1 only, so nothing trains."""
     write_run(tmp_path, "hiro", 1, [1000, 2000], [0.0, 1.0])

@@ -608,12 +608,29 @@ def configs_with_results(env_id: str, out: Path, presets: Path | None) -> list[C
     return found
 
 
+def mean_over_seeds(
+    curves: list[tuple[np.ndarray, np.ndarray]],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Steps, mean and std of the success rate over the seeds that have run to each step, and their number.
+
+    :param curves: One ``(steps, success_rate)`` per seed, on one evaluation schedule, so that a shorter seed's
+        steps are the start of the longest's.
+    """
+    steps = max((c[0] for c in curves), key=len)
+    success = np.full((len(curves), len(steps)), np.nan)
+    for row, (_, rate) in zip(success, curves):
+        row[: len(rate)] = rate
+    n_seeds = np.sum(~np.isnan(success), axis=0)
+    return steps, np.nanmean(success, axis=0), np.nanstd(success, axis=0), n_seeds
+
+
 def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> tuple[Path | None, list[str]]:
     """Mean +- std success rate over the finished seeds of each configuration, to ``<out>/<env>_success_rate.png``.
 
-    Each curve is cut at the schedule's steps, and a configuration's seeds at the shortest of them, so a run
-    finished for a smaller ``--steps`` (a baseline stopped at 200k beside a method taken to 500k) is drawn to its
-    own length rather than left out.
+    Each curve is cut at the schedule's steps, so a run finished for a smaller ``--steps`` (a baseline stopped at
+    200k beside a method taken to 500k) is drawn to its own length rather than left out. Where a configuration's
+    seeds have run to different lengths, its curve is solid, with the std band, as far as all of them have run,
+    and dashed beyond, the mean of the seeds that have (see :func:`mean_over_seeds`).
 
     :return: The PNG's path (``None`` when no configuration has a finished run) and the configurations drawn.
     """
@@ -631,12 +648,14 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> t
                 curves.append((data["steps"][keep], data["success_rate"][keep]))
         if not curves:
             continue
-        steps = curves[0][0][: min(len(c[0]) for c in curves)]
-        success = np.stack([c[1][: len(steps)] for c in curves])
-        mean, std = success.mean(axis=0), success.std(axis=0)
-        line = axes.plot(steps, mean, label=f"{config.name} ({len(curves)} seed{'s' * (len(curves) > 1)})")[0]
-        low, high = np.clip(mean - std, 0, 1), np.clip(mean + std, 0, 1)
-        axes.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+        steps, mean, std, n_seeds = mean_over_seeds(curves)
+        every = int(np.sum(n_seeds == len(curves)))  # the curves share their first steps
+        label = f"{config.name} ({len(curves)} seed{'s' * (len(curves) > 1)}{'; dashed: fewer' * (every < len(steps))})"
+        line = axes.plot(steps[:every], mean[:every], label=label)[0]
+        low, high = np.clip(mean - std, 0, 1)[:every], np.clip(mean + std, 0, 1)[:every]
+        axes.fill_between(steps[:every], low, high, color=line.get_color(), alpha=0.2)
+        if every < len(steps):
+            axes.plot(steps[every - 1 :], mean[every - 1 :], color=line.get_color(), linestyle="--")
         drawn.append(config.name)
     if not drawn:
         return None, drawn
