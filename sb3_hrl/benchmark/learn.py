@@ -650,7 +650,8 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> t
             continue
         steps, mean, std, n_seeds = mean_over_seeds(curves)
         every = int(np.sum(n_seeds == len(curves)))  # the curves share their first steps
-        label = f"{config.name} ({len(curves)} seed{'s' * (len(curves) > 1)}{'; dashed: fewer' * (every < len(steps))})"
+        seeds = f"{len(curves)} seed{'s' * (len(curves) > 1)}{'; dashed: fewer' * (every < len(steps))}"
+        label = f"{config.name} ({seeds})"
         line = axes.plot(steps[:every], mean[:every], label=label)[0]
         low, high = np.clip(mean - std, 0, 1)[:every], np.clip(mean + std, 0, 1)[:every]
         axes.fill_between(steps[:every], low, high, color=line.get_color(), alpha=0.2)
