@@ -10,9 +10,11 @@ from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main as benchmark_main
 from sb3_hrl.benchmark.explore import MazeDistance
 from sb3_hrl.benchmark.planner import (
+    COMPASS,
     blocked,
     check_critic,
     check_plan,
+    check_reach,
     check_subgoals,
     landmark_term,
     report,
@@ -136,6 +138,46 @@ def test_the_landmark_term_is_weighted_and_shifted_as_the_model_sets() -> None:
     assert term(ag, choice, ag).item() == pytest.approx(3.0 * 1.5**2 / 2)
 
 
+def test_the_reach_check_measures_the_low_levels_motion_and_sees_a_wall(monkeypatch) -> None:
+    """A low level that steps toward its subgoal (action 2 x subgoal, clipped; the plane moves 0.5 x action) makes
+    a subgoal 1 away in 2 of the 4 steps it is held, when the hold shrinks the subgoal as the point moves. From
+    (3, 0), 3 subgoals east meet the plane's edge at x = 5 (2 of 3 made); every other direction is made in full."""
+    plane = PlaneGoalEnv(max_steps=100)
+    model = HierarchicalTD3("MultiInputPolicy", plane, subgoal_freq=4, policy_kwargs=dict(net_arch=[8]))
+    monkeypatch.setattr(model.policy, "act", lambda obs, subgoal: (2.0 * subgoal).clamp(-1.0, 1.0))
+
+    def start():
+        env = PlaneGoalEnv(max_steps=100)
+        obs, _ = env.reset(seed=0)
+        for _ in range(6):
+            obs, *_ = env.step(np.array([1.0, 0.0]))
+        return env, obs
+
+    check = check_reach(model, start, radius=1.0, n_subgoals=3)
+    along = dict(zip(COMPASS, check.along))
+    np.testing.assert_allclose(check.state, [3.0, 0.0])
+    assert along["E"] == pytest.approx(2.0 / 3.0)
+    for name in ("N", "W", "S", "NW", "SW"):
+        assert along[name] == pytest.approx(1.0, abs=1e-5), name
+    with pytest.raises(ValueError, match="beyond the model's subgoal range"):
+        check_reach(model, start, radius=11.0)
+
+    def start_with(left: int):
+        """Start with ``left`` steps to the time limit."""
+
+        def late_start():
+            env, obs = start()
+            for _ in range(100 - 6 - left):
+                obs, *_ = env.step(np.zeros(2))
+            return env, obs
+
+        return late_start
+
+    with pytest.raises(ValueError, match="time limit ends the hold after 2 of 3 subgoals"):
+        check_reach(model, start_with(10), radius=1.0, n_subgoals=3)
+    assert check_reach(model, start_with(12), radius=1.0, n_subgoals=3).n_subgoals == 3  # ends with the time limit
+
+
 def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path: Path, capsys) -> None:
     model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", **TINY).learn(400)
     model.save(tmp_path / "model.zip")
@@ -144,6 +186,12 @@ def test_cli_checks_a_trained_model_and_names_a_model_without_landmarks(tmp_path
     assert "at step 20 of an evaluation episode" in out and "the goal's best incoming edge: from (" in out
     assert "subgoals: 2, median offset (" in out  # a decision every subgoal_freq = 10 steps
     assert "critic: over subgoals at distance 2.00 in every direction, Q1 spans " in out  # landmark_shift's default
+    assert "reach:" not in out
+    with_reach = ["--model", str(tmp_path / "model.zip"), "--steps", "20", "--reach", "1.5"]
+    assert benchmark_main(["planner", "--env", "PointMazeU-v0", *with_reach]) == 0
+    assert "subgoals held 1.50 away, moves per subgoal along E " in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="--reach must be a positive distance"):
+        benchmark_main(["planner", "--env", "PointMazeU-v0", *with_reach[:-1], "0"])
     other_goal = ["--model", str(tmp_path / "model.zip"), "--steps", "10", "--goal", "8", "0"]
     assert benchmark_main(["planner", "--env", "PointMazeU-v0", *other_goal]) == 0
     assert "goal (8.00, 0.00): direct value" in capsys.readouterr().out

@@ -22,7 +22,11 @@ be one straight across it. The report says, at that state:
   pseudo-landmark's distance (``landmark_shift``) in every direction: how far the high-level critic's Q1 varies
   with the direction and where it is highest (against the directions to the goal and to the planner's choice),
   and how far the landmark term varies. A critic that has not yet learned the maze is nearly flat and highest
-  straight toward the goal, and the landmark term alone sets what the actor's loss asks for.
+  straight toward the goal, and the landmark term alone sets what the actor's loss asks for;
+- ``reach`` (with ``--reach R``): what the low level alone makes of subgoals there. From the same state, replayed,
+  it holds subgoals ``R`` away in each of 8 compass directions, a new one every ``subgoal_freq`` steps, and reports
+  how far the achieved goal moves along each direction per subgoal. A high level that asks for a direction its low
+  level cannot walk from there (into a wall's corner, say) stalls however sound its plan.
 
 Example, on a zoo checkpoint::
 
@@ -37,6 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 
@@ -93,6 +98,31 @@ class CriticCheck:
     goal_cosine: float
     choice_cosine: float
     landmark_spread: float
+
+
+COMPASS = ("E", "NE", "N", "NW", "W", "SW", "S", "SE")
+"""The reach check's directions, counter-clockwise from east."""
+
+
+@dataclass(frozen=True)
+class ReachCheck:
+    """How far the low level alone moves along subgoals held in each :data:`COMPASS` direction (module docstring)."""
+
+    state: np.ndarray
+    radius: float
+    n_subgoals: int
+    along: np.ndarray
+
+
+@dataclass(frozen=True)
+class Episode:
+    """An evaluation episode run to the checked state: the env, left there, and the high level's decisions."""
+
+    env: gym.Env
+    obs: dict[str, np.ndarray]
+    steps: int
+    decisions: list[dict[str, np.ndarray]]
+    targets: list[np.ndarray]
 
 
 SubgoalValueFn = Callable[[th.Tensor, th.Tensor, th.Tensor, th.Tensor], th.Tensor]
@@ -244,6 +274,89 @@ def check_critic(
     )
 
 
+def compass() -> np.ndarray:
+    """The unit vectors of :data:`COMPASS` [8, 2]."""
+    angles = np.arange(len(COMPASS)) * (2.0 * np.pi / len(COMPASS))
+    return np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
+def hold_subgoals(
+    model: HierarchicalTD3, env: gym.Env, obs: dict[str, np.ndarray], offset: np.ndarray, n: int
+) -> dict[str, np.ndarray]:
+    """Drive ``env`` with the model's low level alone for ``n`` subgoals, each at ``ag + offset`` when it is set and
+    held for ``subgoal_freq`` steps as the policy holds its own (``SubgoalScheme.transition``); the last observation.
+
+    :raises ValueError: When the episode's time limit comes first (the clock feature would leave its range).
+    """
+    policy, scheme = model.policy, model.subgoal_scheme
+    tensor, _ = policy.float_obs(obs)
+    shift = th.as_tensor(offset, dtype=th.float32)[None]
+    for held in range(n):
+        ag = tensor["achieved_goal"]
+        subgoal = shift if scheme.relative else ag + shift
+        for step_in_subgoal in range(model.subgoal_freq):
+            with th.no_grad():
+                action = policy.unscale_action(policy.act(tensor, subgoal).cpu().numpy())[0]
+            obs, _, _, truncated, _ = env.step(action)
+            if truncated and (held, step_in_subgoal) != (n - 1, model.subgoal_freq - 1):
+                raise ValueError(
+                    f"the episode's time limit ends the hold after {held} of {n} subgoals: check an earlier state "
+                    f"(--steps), leaving {n * model.subgoal_freq} steps for the hold."
+                )
+            previous = ag
+            tensor, _ = policy.float_obs(obs)
+            ag = tensor["achieved_goal"]
+            subgoal = scheme.transition(subgoal, previous, ag)
+    return obs
+
+
+StartFn = Callable[[], tuple[gym.Env, dict[str, np.ndarray]]]
+"""``() -> (env, obs)``: a fresh env at the checked state, and its observation there."""
+
+
+def check_reach(model: HierarchicalTD3, start: StartFn, radius: float, n_subgoals: int = 5) -> ReachCheck:
+    """The low level's motion per subgoal along each :data:`COMPASS` direction, holding ``n_subgoals`` subgoals
+    ``radius`` away from the state ``start`` leaves a fresh env in.
+
+    :raises ValueError: When ``radius`` is beyond the model's subgoal range, or ``start`` is not deterministic.
+    """
+    if model.subgoal_scheme.relative and radius > float(np.min(model.subgoal_scheme.high)):
+        raise ValueError(
+            f"--reach {radius} is beyond the model's subgoal range {model.subgoal_scheme.high.tolist()}: pass a "
+            "smaller radius (the high level cannot propose such a subgoal)."
+        )
+    along, state = [], None
+    for direction in compass():
+        env, obs = start()
+        origin = obs["achieved_goal"].astype(float)
+        if state is not None and not np.allclose(origin, state, atol=1e-6):
+            env.close()
+            raise ValueError(f"replaying the episode reached {origin} after {state}: the env is not deterministic.")
+        state = origin
+        try:
+            obs = hold_subgoals(model, env, obs, radius * direction, n_subgoals)
+        finally:
+            env.close()
+        along.append(float(np.dot(obs["achieved_goal"] - origin, direction)) / n_subgoals)
+    return ReachCheck(state=state, radius=float(radius), n_subgoals=n_subgoals, along=np.array(along))
+
+
+def run_episode(model: HierarchicalTD3, env_id: str, seed: int, goal: list[float] | None, steps: int | None) -> Episode:
+    """A deterministic evaluation episode to its end, or to ``steps`` steps, with the high level's decisions."""
+    env = model_env(model, env_id)
+    obs, _ = env.reset(seed=seed, options=None if goal is None else {"goal": goal})
+    state, start, done, done_steps = None, np.ones(1, dtype=bool), False, 0
+    decisions, targets = [], []
+    while not done and (steps is None or done_steps < steps):
+        action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
+        if state.steps[0] == 1:
+            decisions.append({key: np.array(value) for key, value in obs.items()})
+            targets.append(model.subgoal_scheme.target(state.subgoal[0], state.achieved_goal[0]))
+        obs, _, terminated, truncated, _ = env.step(action)
+        start, done, done_steps = np.zeros(1, dtype=bool), terminated or truncated, done_steps + 1
+    return Episode(env=env, obs=obs, steps=done_steps, decisions=decisions, targets=targets)
+
+
 def subgoal_value(model: HierarchicalTD3) -> SubgoalValueFn:
     """The model's high-level Q1 of asking for a subgoal target (its actor's objective without the guidance terms)."""
     scheme, policy = model.subgoal_scheme, model.policy
@@ -273,6 +386,15 @@ def report_critic(check: CriticCheck) -> str:
         f"critic: over subgoals at distance {check.radius:.2f} in every direction, Q1 spans {check.q_spread:.2f} and "
         f"is highest toward ({direction}) (cosine {check.goal_cosine:.2f} to the goal, {check.choice_cosine:.2f} to the "
         f"planner's choice); the landmark term spans {check.landmark_spread:.2f}"
+    )
+
+
+def report_reach(check: ReachCheck) -> str:
+    """The reach check as a line of text."""
+    along = ", ".join(f"{name} {value:.2f}" for name, value in zip(COMPASS, check.along))
+    return (
+        f"reach: the low level alone, from ({check.state[0]:.2f}, {check.state[1]:.2f}) with {check.n_subgoals} "
+        f"subgoals held {check.radius:.2f} away, moves per subgoal along {along}"
     )
 
 
@@ -317,11 +439,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar=("X", "Y"),
         help="Run the episode toward this goal (default: the task's evaluation goal).",
     )
+    parser.add_argument(
+        "--reach",
+        type=float,
+        metavar="R",
+        help="Also hold subgoals R away in 8 directions from the checked state and report the low level's motion.",
+    )
 
 
 def main(args: argparse.Namespace) -> int:
     if args.steps is not None and args.steps < 1:
         raise SystemExit(f"error: --steps must be at least 1 (the first step proposes the first subgoal), got {args.steps}.")
+    if args.reach is not None and args.reach <= 0:
+        raise SystemExit(f"error: --reach must be a positive distance, got {args.reach}.")
     try:
         task = maze_task(args.env, "the check measures the plan against the maze's walls")
         model = HierarchicalTD3.load(args.model, device="cpu")
@@ -329,20 +459,18 @@ def main(args: argparse.Namespace) -> int:
             rebuild_landmarks(model, args.replay_buffer)
         if model.landmark_graph is None or model.landmark_graph.n_landmarks == 0:
             raise NoLandmarksError(f"{args.model} has no landmark graph: pass --replay-buffer to rebuild it.")
-        env = model_env(model, args.env)
-        obs, _ = env.reset(seed=args.seed, options=None if args.goal is None else {"goal": args.goal})
-        state, start, done, steps = None, np.ones(1, dtype=bool), False, 0
-        decisions, targets = [], []
-        while not done and (args.steps is None or steps < args.steps):
-            action, state = model.predict(obs, state=state, episode_start=start, deterministic=True)
-            if state.steps[0] == 1:
-                decisions.append({key: np.array(value) for key, value in obs.items()})
-                targets.append(model.subgoal_scheme.target(state.subgoal[0], state.achieved_goal[0]))
-            obs, _, terminated, truncated, _ = env.step(action)
-            start, done, steps = np.zeros(1, dtype=bool), terminated or truncated, steps + 1
-        env.close()
+        episode = run_episode(model, args.env, args.seed, args.goal, args.steps)
+        episode.env.close()
+        reach = None
+        if args.reach is not None:
+            def start() -> tuple[gym.Env, dict[str, np.ndarray]]:
+                again = run_episode(model, args.env, args.seed, args.goal, episode.steps)
+                return again.env, again.obs
+
+            reach = check_reach(model, start, args.reach)
     except (ValueError, NoLandmarksError) as error:
         raise SystemExit(f"error: {error}") from None
+    obs, decisions, targets, steps = episode.obs, episode.decisions, episode.targets, episode.steps
     tensor = {key: th.as_tensor(value, dtype=th.float32) for key, value in obs.items()}
     at = {key: th.as_tensor(np.stack([d[key] for d in decisions]), dtype=th.float32) for key in obs}
     at_obs, at_ag, at_goal = at["observation"], at["achieved_goal"], at["desired_goal"]
@@ -368,4 +496,6 @@ def main(args: argparse.Namespace) -> int:
     print(report(check))
     print(report_subgoals(subgoals))
     print(report_critic(critic))
+    if reach is not None:
+        print(report_reach(reach))
     return 0
