@@ -161,6 +161,15 @@ def test_the_reach_check_measures_the_low_levels_motion_and_sees_a_wall(monkeypa
         assert along[name] == pytest.approx(1.0, abs=1e-5), name
     with pytest.raises(ValueError, match="beyond the model's subgoal range"):
         check_reach(model, start, radius=11.0)
+    rng = np.random.default_rng(0)
+
+    def random_start():
+        env, obs = start()
+        obs, *_ = env.step(rng.uniform(-1.0, 1.0, 2))
+        return env, obs
+
+    with pytest.raises(ValueError, match="the env is not deterministic"):
+        check_reach(model, random_start, radius=1.0, n_subgoals=1)
 
     def start_with(left: int):
         """Start with ``left`` steps to the time limit."""

@@ -225,6 +225,13 @@ def check_subgoals(choice: th.Tensor, ag: th.Tensor, target: th.Tensor, reached:
     )
 
 
+def directions(n: int) -> np.ndarray:
+    """``n`` unit vectors [n, 2], evenly spaced counter-clockwise from east (for ``n = 8``: :data:`COMPASS`), in
+    float32 like the tensors they are used with."""
+    angles = np.arange(n, dtype=np.float32) * np.float32(2.0 * np.pi / n)
+    return np.stack([np.cos(angles), np.sin(angles)], axis=1)
+
+
 @th.no_grad()
 def check_critic(
     value_fn: SubgoalValueFn,
@@ -248,8 +255,7 @@ def check_critic(
     :param goal: The final goals [D, 2].
     :param choice: The planner's choice at each decision [D, 2] (``LandmarkGraph.select``).
     """
-    angles = th.arange(n_directions, dtype=ag.dtype) * (2.0 * np.pi / n_directions)
-    ring = th.stack([th.cos(angles), th.sin(angles)], dim=1)
+    ring = th.as_tensor(directions(n_directions), dtype=ag.dtype)
     targets = ag[:, None] + radius * ring[None]  # [D, K, 2]
     n, k = targets.shape[:2]
 
@@ -272,12 +278,6 @@ def check_critic(
         choice_cosine=cosine(choice),
         landmark_spread=float(guidance.max() - guidance.min()),
     )
-
-
-def compass() -> np.ndarray:
-    """The unit vectors of :data:`COMPASS` [8, 2]."""
-    angles = np.arange(len(COMPASS)) * (2.0 * np.pi / len(COMPASS))
-    return np.stack([np.cos(angles), np.sin(angles)], axis=1)
 
 
 def hold_subgoals(
@@ -326,7 +326,7 @@ def check_reach(model: HierarchicalTD3, start: StartFn, radius: float, n_subgoal
             "smaller radius (the high level cannot propose such a subgoal)."
         )
     along, state = [], None
-    for direction in compass():
+    for direction in directions(len(COMPASS)):
         env, obs = start()
         origin = obs["achieved_goal"].astype(float)
         if state is not None and not np.allclose(origin, state, atol=1e-6):
