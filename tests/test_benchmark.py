@@ -21,6 +21,7 @@ from sb3_hrl.benchmark.flops import hierarchical_step_flops, mlp_flops, td3_step
 from sb3_hrl.benchmark import learn, speed
 from sb3_hrl.benchmark.learn import CSV_COLUMNS, Schedule, evaluation_rows
 from sb3_hrl.benchmark.speed import SECTIONS, SectionTimer, timed
+from sb3_hrl.precision import bf16_capability
 
 ENV_ID = "PointMazeU-v0"
 # A network small enough to count by hand: every hidden layer is 2 wide.
@@ -149,6 +150,7 @@ def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:
     report_path = tmp_path / "speed.json"
     args = ["speed", "--env", ENV_ID, "--configs", "hiro", "--steps", "40", "--warmup-steps", "40", "--repeats", "1"]
     args += ["--n-envs", "2", "--vec-env", "subproc", "--set", "gradient_steps=-1", "--threads", "1"]
+    args += ["--set", "gcmr_precision=float32"]  # "auto" is bf16 on a CPU with native bf16
     assert main([*args, "--set", "landmark_precision=bfloat16", "--json", str(report_path)]) == 0
     report = json.loads(report_path.read_text())
     assert report["skipped"] == {}
@@ -172,7 +174,14 @@ def test_speed_with_subprocess_envs(tmp_path: Path, capsys) -> None:
     ],
 )
 def test_reduced_precision_names_only_the_settings_that_change_a_computation(kwargs: dict, reduced: list) -> None:
-    assert speed.reduced_precision(HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **kwargs)) == reduced
+    settings = {"gcmr_precision": "float32", "landmark_precision": "float32", **kwargs}  # not "auto": machine-bound
+    assert speed.reduced_precision(HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **settings)) == reduced
+
+
+def test_reduced_precision_follows_what_auto_resolves_to_on_this_machine() -> None:
+    native = bf16_capability(th.device("cpu"))["native_bf16"]
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv())  # gcmr_precision="auto": HIRO's correction
+    assert speed.reduced_precision(model) == (["gcmr_precision"] if native else [])
 
 
 def test_speed_rejects_an_unknown_override() -> None:
@@ -444,6 +453,47 @@ def test_learn_writes_the_dynamics_models_health_beside_the_csv(tmp_path: Path, 
     assert learn.configs_with_results(ENV_ID, tmp_path, None) == [run.config]  # the health CSV is not a run
 
 
+def test_snapshot_writes_a_run_in_progress_up_to_its_newest_checkpoint(tmp_path: Path, monkeypatch, capsys) -> None:
+    """A run resumed once and training on: the snapshot holds the evaluations to its newest usable checkpoint (3000;
+    4000 has no buffers yet), the health rows to there, a JSON that says it is a snapshot, and a plot; the logs keep
+    every file."""
+    run = learn.Run(find_config("aclg_gcmr"), ENV_ID, 1, tmp_path / "results")
+    schedule = Schedule(6000, 1000, 1)
+    first, second = run.zoo_folder(f"{ENV_ID}_1"), run.zoo_folder(f"{ENV_ID}_2")
+    zoo_folder(first, {1000: 0.0, 2000: 0.0, 3000: 0.0}, [500, 1000, 1500, 2000, 2500], [1, 2, 3, 4, 5],
+               {1000: True, 2000: True})  # fmt: skip
+    zoo_folder(second, {3000: 0.5, 4000: 1.0}, [500, 1000, 1500, 2000], [1, 2, 3, 4], {3000: True, 4000: False})
+    history = [dict.fromkeys(gcmr.HEALTH_COLUMNS, 0.5) | {"step": step} for step in (2000, 3000, 4000)]
+    with zipfile.ZipFile(second / "rl_model_4000_steps.zip", "w") as archive:  # newest zip: health to 4000
+        archive.writestr("data", json.dumps({"dynamics_history": history}))
+    resumed = segment(2, start=2000, resumed_from=f"hier_td3/{ENV_ID}_1/rl_model_2000_steps.zip")
+    zoo_run(run, schedule, [segment(1), {**resumed, "zoo_command": "python -m rl_zoo3.train -n 6000 -i x.zip"}])
+    before = sorted(path.name for path in run.log_dir.rglob("*"))
+    monkeypatch.setattr(learn, "_run_zoo", lambda *args: pytest.fail("trained"))
+    into = tmp_path / "committed"
+    args = ["learn", "--env", ENV_ID, "--configs", "aclg_gcmr", "--seeds", "1", "--first-seed", "1", "--steps", "6000"]
+    args += ["--eval-freq", "1000", "--eval-episodes", "1", "--out", str(run.out)]
+    assert main([*args, "--snapshot", str(into)]) == 0
+    written = learn.Run(run.config, ENV_ID, 1, into)
+    data = learn.read_csv(written.csv_path)
+    assert data["steps"].tolist() == [1000, 2000, 3000] and data["success_rate"].tolist() == [0, 0, 0.5]
+    assert data["wall_time_s"].tolist() == [2, 4, 4 + 2]  # the resumed folder's clock on top of the first's
+    meta = json.loads(written.meta_path.read_text())
+    assert meta["steps"] == 3000 and [resume["step"] for resume in meta["resumed"]] == [2000]
+    assert meta["snapshot"].startswith("the CSVs stop at the 3k checkpoint of a run that goes on to 6k")
+    assert "--snapshot" not in meta["benchmark_command"] and "--steps 6000" in meta["benchmark_command"]
+    assert [row.split(",")[0] for row in written.dynamics_csv_path.read_text().splitlines()[1:]] == ["2000", "3000"]
+    assert (into / f"{ENV_ID}_success_rate.png").is_file() and "plot:" in capsys.readouterr().out
+    assert sorted(path.name for path in run.log_dir.rglob("*")) == before  # nothing pruned, nothing written
+    assert not run.csv_path.exists()
+    # a run with no logs, or a plain zoo TD3 run, is named with what to check, and the call fails
+    assert main([*args[:8], "2", *args[9:], "--snapshot", str(into)]) == 1
+    assert f"{ENV_ID}_aclg_gcmr_seed2: no segments.json" in capsys.readouterr().err
+    assert main(["learn", "--env", ENV_ID, "--configs", "td3_her", "--seeds", "1", "--out", str(run.out),
+                 "--snapshot", str(into)]) == 1  # fmt: skip
+    assert "keep no checkpoint to snapshot" in capsys.readouterr().err
+
+
 TINY_HIRO = f"""
 {ENV_ID}:
   n_timesteps: 100000
@@ -575,7 +625,8 @@ def test_a_killed_benchmark_command_takes_its_measurement_process_with_it() -> N
     (child,) = _spawned_children(parent.pid)
     parent.kill()
     parent.wait()
-    deadline = time.time() + 10
+    # The child may still be importing (for tens of seconds on a loaded machine); it exits once it is started.
+    deadline = time.time() + 60
     while Path(f"/proc/{child}").exists() and time.time() < deadline:
         time.sleep(0.1)
     assert not Path(f"/proc/{child}").exists()

@@ -27,6 +27,9 @@ missing or short) is resumed where it can be:
   steps) is restarted from scratch, as is a run whose logs hold no complete checkpoint yet or were made under
   another evaluation protocol or preset file.
 
+``--snapshot DIR`` trains nothing: it writes the results of runs in progress, as far as each one's newest usable
+checkpoint, into ``DIR`` (see :func:`snapshot`), so a long run's curve so far can be kept while it trains.
+
 The plot reads the CSVs (not ``rl_zoo3.plots``: its scripts parse their own command line and draw the
 standard error, while the papers' curves are mean +- std).
 """
@@ -73,6 +76,10 @@ RECORD_NAME = "segments.json"
 # How often the checkpoints that a newer one replaces are deleted while a zoo run trains.
 PRUNE_INTERVAL_S = 15.0
 _CHECKPOINT = re.compile(r"^rl_model_(?:replay_buffer_)?(?P<step>\d+)_steps\.(?:zip|pkl)$")
+
+
+class SnapshotError(RuntimeError):
+    """A run's logs hold nothing to snapshot; the message says why and what to check."""
 
 
 @dataclass(frozen=True)
@@ -208,10 +215,11 @@ def _monitor_episodes(path: Path) -> tuple[np.ndarray, np.ndarray]:
         next(file)  # the monitor's JSON header line
         for row in csv.DictReader(file):
             try:
-                lengths.append(int(row["l"]))
-                clock.append(float(row["t"]))
+                length, time_s = int(row["l"]), float(row["t"])
             except (TypeError, ValueError, KeyError):
                 continue
+            lengths.append(length)
+            clock.append(time_s)
     return np.array(lengths, dtype=np.int64), np.array(clock, dtype=float)
 
 
@@ -528,12 +536,18 @@ def train(
     rows, chain = chain_rows(run, record, last)
     if not rows or rows[-1]["steps"] < schedule.last_eval:
         return f"the run stopped before its evaluation at step {schedule.last_eval} (interrupted?); log: {log}"
+    history = [row for row in dynamics_history(run.zoo_folder(last), run.env_id) if row["step"] <= schedule.steps]
+    write_results(run, rows, run_meta(run, schedule, chain, benchmark_command, threads), history)
+    if run.resumable:
+        prune_checkpoints(run, record)
+    return None
 
-    def cell(row: dict[str, float], column: str) -> str:
-        return str(row[column]) if column == "steps" else f"{row[column]:.6g}"
 
-    lines = [",".join(CSV_COLUMNS)] + [",".join(cell(row, column) for column in CSV_COLUMNS) for row in rows]
-    meta = {
+def run_meta(
+    run: Run, schedule: Schedule, chain: list[dict[str, Any]], benchmark_command: str, threads: int
+) -> dict[str, Any]:
+    """The JSON beside a run's CSV: protocol, the zoo command of each segment in ``chain``, machine."""
+    return {
         "env": run.env_id,
         "config": run.config.name,
         "seed": run.seed,
@@ -562,15 +576,58 @@ def train(
         "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "cpu_count": os.cpu_count(),
     }
+
+
+def write_results(run: Run, rows: list[dict[str, float]], meta: dict[str, Any], history: list[dict[str, float]]) -> None:
+    """A run's CSV, its JSON and (for a dynamics model) its model-health CSV, into ``run.out``."""
+
+    def cell(row: dict[str, float], column: str) -> str:
+        return str(row[column]) if column == "steps" else f"{row[column]:.6g}"
+
+    lines = [",".join(CSV_COLUMNS)] + [",".join(cell(row, column) for column in CSV_COLUMNS) for row in rows]
     write_atomically(run.meta_path, json.dumps(meta, indent=2) + "\n")
     write_atomically(run.csv_path, "\n".join(lines) + "\n")
-    history = [row for row in dynamics_history(run.zoo_folder(last), run.env_id) if row["step"] <= schedule.steps]
     if history:
         health = [",".join(HEALTH_COLUMNS)] + [",".join(f"{row[column]:.6g}" for column in HEALTH_COLUMNS) for row in history]
         write_atomically(run.dynamics_csv_path, "\n".join(health) + "\n")
-    if run.resumable:
-        prune_checkpoints(run, record)
-    return None
+
+
+def _thousands(step: int) -> str:
+    return f"{step // 1000}k" if step % 1000 == 0 else str(step)
+
+
+def snapshot(run: Run, into: Path, schedule: Schedule, benchmark_command: str, threads: int) -> str:
+    """Write the results of a run in progress as far as its newest usable checkpoint into the folder ``into``,
+    training nothing and changing nothing in the run's logs (it may be training meanwhile). The rows stop at the
+    checkpoint because the next resume trains the steps after it again, so their evaluations would be replaced.
+    The JSON's ``snapshot`` entry says so. Returns what was written, for the user; raises ``SnapshotError``."""
+    if not run.resumable:
+        raise SnapshotError(f"{run.name}: {run.config.algo} runs restart when interrupted, so they keep no checkpoint "
+                            "to snapshot; wait for the CSV")  # fmt: skip
+    record = read_record(run)
+    if record is None:
+        raise SnapshotError(f"{run.name}: no {RECORD_NAME} under {run.log_dir}: check --out, --env, --configs, --seeds "
+                            "and --first-seed against the training call")  # fmt: skip
+    if record.get("protocol") != protocol(run, schedule):
+        raise SnapshotError(f"{run.name}: its logs were made with another evaluation protocol or preset file: give "
+                            "the training call's --eval-freq and --eval-episodes")  # fmt: skip
+    usable = usable_checkpoints(run, record)
+    if not usable:
+        raise SnapshotError(f"{run.name}: no checkpoint with its evaluation yet (one is saved every --eval-freq steps)")
+    checkpoint = usable[-1]
+    rows, chain = chain_rows(run, record, checkpoint.folder.name)
+    rows = [row for row in rows if row["steps"] <= checkpoint.step]
+    zoo_command = shlex.split(chain[-1]["zoo_command"])
+    steps = zoo_command[zoo_command.index("-n") + 1] if "-n" in zoo_command[:-1] else None
+    goes_on = f"goes on to {_thousands(int(steps))}" if steps is not None and steps.isdigit() else "goes on"
+    meta = run_meta(run, Schedule(checkpoint.step, schedule.eval_freq, schedule.eval_episodes), chain,
+                    benchmark_command, threads)  # fmt: skip
+    meta["snapshot"] = (f"the CSVs stop at the {_thousands(checkpoint.step)} checkpoint of a run that {goes_on} "
+                        "('finished' is when they were written)")  # fmt: skip
+    history = [row for row in dynamics_history(checkpoint.folder, run.env_id) if row["step"] <= checkpoint.step]
+    written = Run(run.config, run.env_id, run.seed, into)
+    write_results(written, rows, meta, history)
+    return f"{run.name}: {len(rows)} evaluations to step {checkpoint.step} ({written.csv_path})"
 
 
 def train_or_report(
@@ -712,6 +769,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="With --launcher ray: the cluster to join (auto: the one this machine is part of; host:port; default: "
         "start a local one).",
     )
+    parser.add_argument(
+        "--snapshot",
+        type=Path,
+        default=None,
+        metavar="DIR",
+        help="Train nothing: write the results of the runs in progress in --out, as far as each one's newest "
+        "checkpoint, into DIR (CSV, JSON with a 'snapshot' entry, model-health CSV) and redraw DIR's plot. Give the "
+        "training call's arguments; the runs may go on training meanwhile.",
+    )
 
 
 def report_runs(runs: list[Run], errors: list[str | None], failed: dict[str, str]) -> None:
@@ -724,6 +790,25 @@ def report_runs(runs: list[Run], errors: list[str | None], failed: dict[str, str
             print(f"{run.name}: FAILED: {error}", file=sys.stderr)
 
 
+def write_snapshots(args: argparse.Namespace, runs: list[Run], schedule: Schedule, command: str) -> int:
+    """``--snapshot``: each run's :func:`snapshot`, then the snapshot folder's plot with every CSV to its own end."""
+    args.snapshot.mkdir(parents=True, exist_ok=True)
+    status = 0
+    for run in runs:
+        try:
+            print(snapshot(run, args.snapshot, schedule, command, args.threads))
+        except SnapshotError as exc:
+            status = 1
+            print(f"not written: {exc}", file=sys.stderr)
+    csvs = [args.snapshot / f"{args.env}_{name}_seed{seed}.csv" for name, seed in result_csvs(args.env, args.snapshot)]
+    ends = [int(steps[-1]) for steps in (read_csv(path)["steps"] for path in csvs) if len(steps)]
+    longest = Schedule(max(ends, default=schedule.steps), schedule.eval_freq, schedule.eval_episodes)
+    configs = configs_with_results(args.env, args.snapshot, args.hyperparams)
+    png, drawn = plot(args.env, configs, args.snapshot, longest)
+    print(f"plot: {png} ({', '.join(drawn)})" if png else "plot: no run to draw yet")
+    return status
+
+
 def main(args: argparse.Namespace) -> int:
     if min(args.seeds, args.steps, args.eval_freq, args.eval_episodes, args.threads) < 1 or args.eval_freq > args.steps:
         raise SystemExit("--seeds, --steps, --eval-freq, --eval-episodes and --threads must be >= 1, and --eval-freq "
@@ -731,7 +816,8 @@ def main(args: argparse.Namespace) -> int:
     if args.first_seed < 0:
         raise SystemExit(f"--first-seed must be >= 0, got {args.first_seed}.")
     schedule = Schedule(args.steps, args.eval_freq, args.eval_episodes)
-    args.out.mkdir(parents=True, exist_ok=True)
+    if args.snapshot is None:
+        args.out.mkdir(parents=True, exist_ok=True)
     failed: dict[str, str] = {}
     configs = []
     for name in args.configs.split(","):
@@ -755,6 +841,8 @@ def main(args: argparse.Namespace) -> int:
         + (["--first-seed", str(args.first_seed)] if args.first_seed else [])
         + (["--hyperparams", str(args.hyperparams)] if args.hyperparams is not None else [])
     )  # fmt: skip
+    if args.snapshot is not None:
+        return write_snapshots(args, runs, schedule, command) or (1 if failed else 0)
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
     jobs = args.jobs or max(1, cores // args.threads)
     plans = {}
