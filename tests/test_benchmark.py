@@ -14,14 +14,13 @@ import pytest
 import torch as th
 
 from goal_envs import PlaneGoalEnv
-from sb3_hrl import HierarchicalTD3, gcmr
+from sb3_hrl import HierarchicalTD3, gcmr, precision
 from sb3_hrl.benchmark.__main__ import main
 from sb3_hrl.benchmark.configs import PresetNotFoundError, find_config
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, mlp_flops, td3_step_flops
 from sb3_hrl.benchmark import learn, speed
 from sb3_hrl.benchmark.learn import CSV_COLUMNS, Schedule, evaluation_rows
 from sb3_hrl.benchmark.speed import SECTIONS, SectionTimer, timed
-from sb3_hrl.precision import bf16_capability
 
 ENV_ID = "PointMazeU-v0"
 # A network small enough to count by hand: every hidden layer is 2 wide.
@@ -178,8 +177,9 @@ def test_reduced_precision_names_only_the_settings_that_change_a_computation(kwa
     assert speed.reduced_precision(HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), **settings)) == reduced
 
 
-def test_reduced_precision_follows_what_auto_resolves_to_on_this_machine() -> None:
-    native = bf16_capability(th.device("cpu"))["native_bf16"]
+@pytest.mark.parametrize("native", [True, False])
+def test_reduced_precision_follows_what_auto_resolves_to(native: bool, monkeypatch) -> None:
+    monkeypatch.setattr(precision, "native_bf16", lambda device: native)
     model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv())  # gcmr_precision="auto": HIRO's correction
     assert speed.reduced_precision(model) == (["gcmr_precision"] if native else [])
 
