@@ -492,6 +492,12 @@ def test_snapshot_writes_a_run_in_progress_up_to_its_newest_checkpoint(tmp_path:
     assert main(["learn", "--env", ENV_ID, "--configs", "td3_her", "--seeds", "1", "--out", str(run.out),
                  "--snapshot", str(into)]) == 1  # fmt: skip
     assert "keep no checkpoint to snapshot" in capsys.readouterr().err
+    # once its newest checkpoint is at the run's own -n, the run is done: its snapshot is its results
+    record = json.loads((run.log_dir / learn.RECORD_NAME).read_text())
+    record["segments"][-1]["zoo_command"] = "python -m rl_zoo3.train -n 3000 -i x.zip"
+    (run.log_dir / learn.RECORD_NAME).write_text(json.dumps(record))
+    assert main([*args, "--snapshot", str(into)]) == 0
+    assert "snapshot" not in json.loads(written.meta_path.read_text())
 
 
 TINY_HIRO = f"""

@@ -600,7 +600,8 @@ def snapshot(run: Run, into: Path, schedule: Schedule, benchmark_command: str, t
     """Write the results of a run in progress as far as its newest usable checkpoint into the folder ``into``,
     training nothing and changing nothing in the run's logs (it may be training meanwhile). The rows stop at the
     checkpoint because the next resume trains the steps after it again, so their evaluations would be replaced.
-    The JSON's ``snapshot`` entry says so. Returns what was written, for the user; raises ``SnapshotError``."""
+    The JSON's ``snapshot`` entry says so, unless the checkpoint is at the run's own ``-n`` (a finished run).
+    Returns what was written, for the user; raises ``SnapshotError``."""
     if not run.resumable:
         raise SnapshotError(f"{run.name}: {run.config.algo} runs restart when interrupted, so they keep no checkpoint "
                             "to snapshot; wait for the CSV")  # fmt: skip
@@ -619,11 +620,13 @@ def snapshot(run: Run, into: Path, schedule: Schedule, benchmark_command: str, t
     rows = [row for row in rows if row["steps"] <= checkpoint.step]
     zoo_command = shlex.split(chain[-1]["zoo_command"])
     steps = zoo_command[zoo_command.index("-n") + 1] if "-n" in zoo_command[:-1] else None
-    goes_on = f"goes on to {_thousands(int(steps))}" if steps is not None and steps.isdigit() else "goes on"
+    target = int(steps) if steps is not None and steps.isdigit() else None
     meta = run_meta(run, Schedule(checkpoint.step, schedule.eval_freq, schedule.eval_episodes), chain,
                     benchmark_command, threads)  # fmt: skip
-    meta["snapshot"] = (f"the CSVs stop at the {_thousands(checkpoint.step)} checkpoint of a run that {goes_on} "
-                        "('finished' is when they were written)")  # fmt: skip
+    if target is None or checkpoint.step < target:  # at its target the run is done: these are its results
+        goes_on = "goes on" if target is None else f"goes on to {_thousands(target)}"
+        meta["snapshot"] = (f"the CSVs stop at the {_thousands(checkpoint.step)} checkpoint of a run that {goes_on} "
+                            "('finished' is when they were written)")  # fmt: skip
     history = [row for row in dynamics_history(checkpoint.folder, run.env_id) if row["step"] <= checkpoint.step]
     written = Run(run.config, run.env_id, run.seed, into)
     write_results(written, rows, meta, history)
