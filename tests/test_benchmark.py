@@ -498,6 +498,39 @@ def test_snapshot_writes_a_run_in_progress_up_to_its_newest_checkpoint(tmp_path:
     (run.log_dir / learn.RECORD_NAME).write_text(json.dumps(record))
     assert main([*args, "--snapshot", str(into)]) == 0
     assert "snapshot" not in json.loads(written.meta_path.read_text())
+    assert "replaces" not in json.loads(written.meta_path.read_text())  # the same run, brought up to date
+
+
+def test_snapshot_of_another_run_overwrites_committed_results_only_with_a_reason(tmp_path: Path, capsys) -> None:
+    """A run restarted from scratch (new start time) must not silently overwrite the results in DIR of the run it
+    replaces: without --replace the call fails and DIR is unchanged; with it the new JSON keeps the earlier run's
+    summary and the reason, after the earlier run's own 'replaces', and later snapshots of the new run keep it."""
+    run = learn.Run(find_config("aclg_gcmr"), ENV_ID, 1, tmp_path / "results")
+    schedule = Schedule(6000, 1000, 1)
+    zoo_folder(run.zoo_folder(f"{ENV_ID}_1"), {1000: 0.0, 2000: 0.5}, [500, 1000, 1500], [1, 2, 3],
+               {1000: True, 2000: True})  # fmt: skip
+    zoo_run(run, schedule, [{**segment(1), "started": "2026-12-21T10:00:00+00:00"}])
+    into = tmp_path / "committed"
+    args = ["learn", "--env", ENV_ID, "--configs", "aclg_gcmr", "--seeds", "1", "--first-seed", "1", "--steps", "6000"]
+    args += ["--eval-freq", "1000", "--eval-episodes", "1", "--out", str(run.out), "--snapshot", str(into)]
+    written = learn.Run(run.config, ENV_ID, 1, into)
+    into.mkdir()
+    earlier = {"started": "2026-12-01T10:00:00+00:00", "steps": 130000, "eval_freq": 1000, "eval_episodes": 1,
+               "replaces": "a run lost at 90k"}  # fmt: skip
+    written.meta_path.write_text(json.dumps(earlier))
+    written.csv_path.write_text(f"{','.join(learn.CSV_COLUMNS)}\n5000,0,-500,0,1\n10000,0.3,-400,1,2\n")
+    committed = written.csv_path.read_text()
+    assert main(args) == 1
+    assert "holds another run of the same command and seed (started 2026-12-01" in capsys.readouterr().err
+    assert written.csv_path.read_text() == committed and json.loads(written.meta_path.read_text()) == earlier
+    assert main([*args, "--replace", "its logs were lost at 130k"]) == 0
+    replaces = ["a run lost at 90k", "an earlier run of the same command and seed (started 2026-12-01, to 130k, "
+                "first success 10k): its logs were lost at 130k"]  # fmt: skip
+    assert json.loads(written.meta_path.read_text())["replaces"] == replaces
+    assert learn.read_csv(written.csv_path)["steps"].tolist() == [1000, 2000]
+    assert main(args) == 0 and json.loads(written.meta_path.read_text())["replaces"] == replaces
+    with pytest.raises(SystemExit, match="--replace only applies to --snapshot"):
+        main([*args[:-2], "--replace", "x"])
 
 
 TINY_HIRO = f"""

@@ -28,7 +28,9 @@ missing or short) is resumed where it can be:
   another evaluation protocol or preset file.
 
 ``--snapshot DIR`` trains nothing: it writes the results of runs in progress, as far as each one's newest usable
-checkpoint, into ``DIR`` (see :func:`snapshot`), so a long run's curve so far can be kept while it trains.
+checkpoint, into ``DIR`` (see :func:`snapshot`), so a long run's curve so far can be kept while it trains. It
+overwrites results of another run of the same command and seed only with ``--replace WHY`` (see
+:func:`replaced_runs`).
 
 The plot reads the CSVs (not ``rl_zoo3.plots``: its scripts parse their own command line and draw the
 standard error, while the papers' curves are mean +- std).
@@ -596,11 +598,40 @@ def _thousands(step: int) -> str:
     return f"{step // 1000}k" if step % 1000 == 0 else str(step)
 
 
-def snapshot(run: Run, into: Path, schedule: Schedule, benchmark_command: str, threads: int) -> str:
+def replaced_runs(written: Run, started: str, why: str | None) -> list[str]:
+    """The new JSON's ``replaces``: what the results already in ``written``'s place came from, oldest first.
+
+    Results of the same run (same start) are simply brought up to date, keeping their ``replaces``. Results of
+    another run of the same command and seed (one restarted after its logs were lost, say) are only overwritten
+    with a reason, ``why``, and are then summarised in the list, so no committed run disappears silently.
+    """
+    if not written.meta_path.is_file():
+        return []
+    earlier = json.loads(written.meta_path.read_text())
+    before = earlier.get("replaces", [])
+    before = [before] if isinstance(before, str) else before  # hand-written entries were one string
+    if earlier.get("started") == started:
+        return before
+    steps = _thousands(int(earlier.get("steps", 0)))
+    if why is None:
+        raise SnapshotError(f"{written.meta_path} holds another run of the same command and seed (started "
+                            f"{earlier.get('started')}, to {steps}): give --replace WHY to overwrite it (the new "
+                            "JSON's 'replaces' keeps its summary and WHY), or snapshot into another folder")  # fmt: skip
+    curve = read_csv(written.csv_path) if written.csv_path.is_file() else {"steps": [], "success_rate": []}
+    first = next((_thousands(int(step)) for step, rate in zip(curve["steps"], curve["success_rate"]) if rate > 0), None)
+    summary = (f"an earlier run of the same command and seed (started {str(earlier.get('started'))[:10]}, to {steps}, "
+               f"first success {first or 'none'}): {why}")  # fmt: skip
+    return [*before, summary]
+
+
+def snapshot(
+    run: Run, into: Path, schedule: Schedule, benchmark_command: str, threads: int, replace: str | None = None
+) -> str:
     """Write the results of a run in progress as far as its newest usable checkpoint into the folder ``into``,
     training nothing and changing nothing in the run's logs (it may be training meanwhile). The rows stop at the
     checkpoint because the next resume trains the steps after it again, so their evaluations would be replaced.
     The JSON's ``snapshot`` entry says so, unless the checkpoint is at the run's own ``-n`` (a finished run).
+    Results of another run in ``into`` are overwritten only with ``replace`` (see :func:`replaced_runs`).
     Returns what was written, for the user; raises ``SnapshotError``."""
     if not run.resumable:
         raise SnapshotError(f"{run.name}: {run.config.algo} runs restart when interrupted, so they keep no checkpoint "
@@ -629,6 +660,9 @@ def snapshot(run: Run, into: Path, schedule: Schedule, benchmark_command: str, t
                             "('finished' is when they were written)")  # fmt: skip
     history = [row for row in dynamics_history(checkpoint.folder, run.env_id) if row["step"] <= checkpoint.step]
     written = Run(run.config, run.env_id, run.seed, into)
+    replaced = replaced_runs(written, chain[0]["started"], replace)
+    if replaced:
+        meta["replaces"] = replaced
     write_results(written, rows, meta, history)
     return f"{run.name}: {len(rows)} evaluations to step {checkpoint.step} ({written.csv_path})"
 
@@ -781,6 +815,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "checkpoint, into DIR (CSV, JSON with a 'snapshot' entry, model-health CSV) and redraw DIR's plot. Give the "
         "training call's arguments; the runs may go on training meanwhile.",
     )
+    parser.add_argument(
+        "--replace",
+        default=None,
+        metavar="WHY",
+        help="With --snapshot: overwrite the results in DIR of another run of the same command and seed (e.g. one "
+        "whose logs were lost), keeping its summary and WHY in the new JSON's 'replaces' (default: refuse).",
+    )
 
 
 def report_runs(runs: list[Run], errors: list[str | None], failed: dict[str, str]) -> None:
@@ -799,7 +840,7 @@ def write_snapshots(args: argparse.Namespace, runs: list[Run], schedule: Schedul
     status = 0
     for run in runs:
         try:
-            print(snapshot(run, args.snapshot, schedule, command, args.threads))
+            print(snapshot(run, args.snapshot, schedule, command, args.threads, args.replace))
         except SnapshotError as exc:
             status = 1
             print(f"not written: {exc}", file=sys.stderr)
@@ -818,6 +859,8 @@ def main(args: argparse.Namespace) -> int:
                          "at most --steps.")
     if args.first_seed < 0:
         raise SystemExit(f"--first-seed must be >= 0, got {args.first_seed}.")
+    if args.replace is not None and args.snapshot is None:
+        raise SystemExit("--replace only applies to --snapshot: add --snapshot DIR, or drop --replace.")
     schedule = Schedule(args.steps, args.eval_freq, args.eval_episodes)
     if args.snapshot is None:
         args.out.mkdir(parents=True, exist_ok=True)
