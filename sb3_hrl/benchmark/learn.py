@@ -190,6 +190,12 @@ def read_csv(path: Path) -> dict[str, np.ndarray]:
     return {column: np.array([float(row[column]) for row in rows]) for column in CSV_COLUMNS}
 
 
+def first_success(curve: dict[str, np.ndarray]) -> float | None:
+    """The step of a curve's (see :func:`read_csv`) first evaluation with any success, ``None`` if there is none."""
+    hits = curve["steps"][curve["success_rate"] > 0]
+    return float(hits[0]) if len(hits) else None
+
+
 def finished_curve(run: Run, schedule: Schedule) -> dict[str, np.ndarray] | None:
     """The run's CSV (see :func:`read_csv`), ``None`` where it has no rows under the schedule's evaluation protocol.
 
@@ -617,10 +623,9 @@ def replaced_runs(written: Run, started: str, why: str | None) -> list[str]:
         raise SnapshotError(f"{written.meta_path} holds another run of the same command and seed (started "
                             f"{earlier.get('started')}, to {steps}): give --replace WHY to overwrite it (the new "
                             "JSON's 'replaces' keeps its summary and WHY), or snapshot into another folder")  # fmt: skip
-    curve = read_csv(written.csv_path) if written.csv_path.is_file() else {"steps": [], "success_rate": []}
-    first = next((_thousands(int(step)) for step, rate in zip(curve["steps"], curve["success_rate"]) if rate > 0), None)
+    first = first_success(read_csv(written.csv_path)) if written.csv_path.is_file() else None
     summary = (f"an earlier run of the same command and seed (started {str(earlier.get('started'))[:10]}, to {steps}, "
-               f"first success {first or 'none'}): {why}")  # fmt: skip
+               f"first success {'none' if first is None else _thousands(int(first))}): {why}")  # fmt: skip
     return [*before, summary]
 
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_hrl.benchmark.learn import read_csv, result_csvs
+from sb3_hrl.benchmark.learn import first_success, read_csv, result_csvs
 
 LAST_STEPS = 50_000
 """The window of the late-success column: evaluations in the last this many steps of a run."""
@@ -53,10 +53,7 @@ def summary_rows(env_id: str, out: Path) -> list[dict[str, str]]:
         curves = [read_csv(out / f"{env_id}_{config}_seed{seed}.csv") for seed in seeds]
         metas = [json.loads(path.read_text()) if path.is_file() else {} for path in (out / f"{env_id}_{config}_seed{s}.json" for s in seeds)]
         last_steps = [float(curve["steps"][-1]) for curve in curves]
-        first = []
-        for curve in curves:
-            hits = curve["steps"][curve["success_rate"] > 0]
-            first.append(_steps(hits[0]) if len(hits) else "none")
+        first = ["none" if step is None else _steps(step) for step in map(first_success, curves)]
         late = [curve["success_rate"][curve["steps"] > curve["steps"][-1] - LAST_STEPS].mean() for curve in curves]
         end = [curve["success_rate"][-1] for curve in curves]
         if len(set(last_steps)) == 1:
