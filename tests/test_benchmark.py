@@ -614,12 +614,15 @@ def test_results_table_summarises_each_configuration(tmp_path: Path, capsys: pyt
     for seed, rates in ((0, "0,0,1,1"), (1, "0,0,0,1")):
         rows = [f"{k * 30000},{r},-1,0,{k * 3600}" for k, r in enumerate(rates.split(","), start=1)]
         (tmp_path / f"{ENV_ID}_hiro_seed{seed}.csv").write_text("\n".join([header, *rows]) + "\n")
-    (tmp_path / f"{ENV_ID}_hiro_seed0.json").write_text(json.dumps({"cpu_count": 2, "threads": 1}))
+    for seed, native in ((0, False), (1, True)):
+        meta = {"cpu_count": 2, "threads": 1, "bf16": {"native_bf16": native}}
+        (tmp_path / f"{ENV_ID}_hiro_seed{seed}.json").write_text(json.dumps(meta))
     (tmp_path / f"{ENV_ID}_hiro_seed0_dynamics.csv").write_text("step\n1\n")  # not a run
     (row,) = summary_rows(ENV_ID, tmp_path)
     assert row["seeds"] == "0, 1" and row["steps"] == "120k" and row["first success"] == "90k, 120k"
     assert row["success at the end"] == "1.00" and row["mean, last 50k"] == "0.75"  # 90k and 120k: (1 + 1 + 0 + 1) / 4
-    assert row["wall time"] == "4.0 h, 4.0 h" and "2 cores, 1 thread(s)" in row["machine"]
+    assert row["wall time"] == "4.0 h, 4.0 h"
+    assert row["machine"] == "2 cores, 1 thread(s), no native bf16; 2 cores, 1 thread(s), native bf16"  # seed order
     assert main(["results", "--env", ENV_ID, "--out", str(tmp_path)]) == 0
     assert "| hiro | 0, 1 | 120k |" in capsys.readouterr().out
     # A seed still training: its steps and success per seed, not a mean over different points of training.
@@ -627,6 +630,10 @@ def test_results_table_summarises_each_configuration(tmp_path: Path, capsys: pyt
     (row,) = summary_rows(ENV_ID, tmp_path)
     assert row["steps"] == "120k, 120k, 60k" and row["first success"] == "90k, 120k, 60k"
     assert row["success at the end"] == "1.00, 1.00, 0.50" and row["mean, last 50k"] == "1.00, 0.50, 0.25"
+    assert row["machine"].endswith("; 2 cores, 1 thread(s), native bf16; -")  # a run without its JSON
+    for seed in (1, 2):
+        (tmp_path / f"{ENV_ID}_hiro_seed{seed}.json").write_text((tmp_path / f"{ENV_ID}_hiro_seed0.json").read_text())
+    assert summary_rows(ENV_ID, tmp_path)[0]["machine"] == "2 cores, 1 thread(s), no native bf16"  # once, not per seed
 
 
 def test_the_ray_launcher_names_its_install_and_an_unwritable_output_folder(tmp_path: Path, monkeypatch) -> None:

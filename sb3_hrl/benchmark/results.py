@@ -2,7 +2,7 @@
 
 One row per configuration, from its runs' CSVs and JSONs: the seeds, the steps trained, the first evaluation with
 any success (per seed), the success rate at the last evaluation and its mean over the last 50k steps (means over
-the seeds), the wall time (per seed) and the machine the run finished on. Where the seeds stopped at different
+the seeds), the wall time (per seed) and the machine the run finished on (per seed, where the seeds ran on different ones). Where the seeds stopped at different
 steps (one still training), the steps and both success columns are given per seed, since a mean over seeds at
 different points of training is no point of any curve.
 """
@@ -56,6 +56,7 @@ def summary_rows(env_id: str, out: Path) -> list[dict[str, str]]:
         first = ["none" if step is None else _steps(step) for step in map(first_success, curves)]
         late = [curve["success_rate"][curve["steps"] > curve["steps"][-1] - LAST_STEPS].mean() for curve in curves]
         end = [curve["success_rate"][-1] for curve in curves]
+        machines = [_machine(meta) for meta in metas]
         if len(set(last_steps)) == 1:
             steps, end_rate, late_rate = _steps(last_steps[0]), f"{np.mean(end):.2f}", f"{np.mean(late):.2f}"
         else:
@@ -70,7 +71,7 @@ def summary_rows(env_id: str, out: Path) -> list[dict[str, str]]:
                 "success at the end": end_rate,
                 "mean, last 50k": late_rate,
                 "wall time": ", ".join(_hours(curve["wall_time_s"][-1]) for curve in curves),
-                "machine": "; ".join(sorted({_machine(meta) for meta in metas})),
+                "machine": machines[0] if len(set(machines)) == 1 else "; ".join(machines),
             }
         )
     return rows
