@@ -2,9 +2,9 @@
 
 One row per configuration, from its runs' CSVs and JSONs: the seeds, the steps trained, the first evaluation with
 any success (per seed), the success rate at the last evaluation and its mean over the last 50k steps (means over
-the seeds), the wall time (per seed) and the machine the run finished on (per seed, where the seeds ran on different ones). Where the seeds stopped at different
-steps (one still training), the steps and both success columns are given per seed, since a mean over seeds at
-different points of training is no point of any curve.
+the seeds), the wall time (per seed) and the machine the run finished on (per seed, where the seeds ran on
+different ones). Where the seeds stopped at different steps (one still training), the steps and both success
+columns are given per seed, since a mean over seeds at different points of training is no point of any curve.
 """
 
 from __future__ import annotations
