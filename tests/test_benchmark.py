@@ -109,6 +109,21 @@ def test_missing_preset_is_named(tmp_path: Path) -> None:
         find_config("gcmr", tmp_path)
 
 
+@pytest.mark.parametrize("command", ["explore", "planner", "refit"])
+def test_a_missing_checkpoint_file_is_a_usage_error_that_names_it(command: str, tmp_path: Path, capsys) -> None:
+    (tmp_path / "model.zip").write_bytes(b"")
+    (tmp_path / "buffer.pkl").write_bytes(b"")
+    env = [] if command == "refit" else ["--env", "PointMazeU-v0"]
+    out = ["--out", str(tmp_path / "out")] if command == "refit" else []
+    # SB3's loaders also accept a name without its suffix, so "model" and "buffer" are found.
+    for model, buffer, flag, lost in (("lost.zip", "buffer", "--model", "lost.zip"), ("model", "lost.pkl", "--replay-buffer", "lost.pkl")):
+        argv = [command, *env, "--model", str(tmp_path / model), "--replay-buffer", str(tmp_path / buffer), *out]
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+        assert exit_info.value.code == 2
+        assert f"argument {flag}: no such file: {tmp_path / lost}" in capsys.readouterr().err
+
+
 def test_speed_report(tmp_path: Path, capsys) -> None:
     report_path = tmp_path / "speed.json"
     args = ["speed", "--env", ENV_ID, "--configs", "hiro", "--steps", "60", "--warmup-steps", "40", "--repeats", "1"]

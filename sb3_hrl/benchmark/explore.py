@@ -28,11 +28,11 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 
+from sb3_hrl.benchmark import saved_file
 from sb3_hrl.buffers import HierarchicalReplayBuffer, TensorRing
 from sb3_hrl.envs.tasks import TASKS, MazeSpec
 from sb3_hrl.plot import maze_task
@@ -204,8 +204,10 @@ def markdown_table(blocks: list[Block]) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, choices=sorted(TASKS), help="Maze task the run trained on.")
-    parser.add_argument("--model", type=Path, required=True, help="The run's model zip (settings and step counter).")
-    parser.add_argument("--replay-buffer", type=Path, required=True, help="The buffer saved with that model.")
+    parser.add_argument(
+        "--model", type=saved_file("zip"), required=True, help="The run's model zip (settings and step counter)."
+    )
+    parser.add_argument("--replay-buffer", type=saved_file("pkl"), required=True, help="The buffer saved with that model.")
     parser.add_argument("--block", type=int, default=10_000, help="Env steps per table row (default: %(default)s).")
 
 

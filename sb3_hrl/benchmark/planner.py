@@ -39,12 +39,12 @@ from __future__ import annotations
 import argparse
 from collections.abc import Callable
 from dataclasses import dataclass
-from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import torch as th
 
+from sb3_hrl.benchmark import saved_file
 from sb3_hrl.benchmark.explore import MazeDistance
 from sb3_hrl.envs.tasks import TASKS, MazeSpec
 from sb3_hrl.guidance import landmark_guidance
@@ -428,8 +428,12 @@ def report(check: PlanCheck) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, choices=sorted(TASKS), help="Maze task the model trained on.")
-    parser.add_argument("--model", type=Path, required=True, help="A HierarchicalTD3 zip trained with landmarks.")
-    parser.add_argument("--replay-buffer", type=Path, help="Rebuild the landmarks from this buffer (saved with the model).")
+    parser.add_argument(
+        "--model", type=saved_file("zip"), required=True, help="A HierarchicalTD3 zip trained with landmarks."
+    )
+    parser.add_argument(
+        "--replay-buffer", type=saved_file("pkl"), help="Rebuild the landmarks from this buffer (saved with the model)."
+    )
     parser.add_argument("--steps", type=int, default=None, help="Check the state after this many steps (default: the episode's end).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the evaluation episode's reset.")
     parser.add_argument(

@@ -30,6 +30,7 @@ from typing import Any
 import torch as th
 
 from sb3_hrl import gcmr
+from sb3_hrl.benchmark import saved_file
 from sb3_hrl.benchmark.configs import parse_overrides
 from sb3_hrl.benchmark.explore import health_table
 from sb3_hrl.benchmark.speed import machine
@@ -91,8 +92,8 @@ def command_line(args: argparse.Namespace) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--model", type=Path, required=True, help="A GCMR run's model zip (its settings and sizes).")
-    parser.add_argument("--replay-buffer", type=Path, required=True, help="The buffer saved with that model.")
+    parser.add_argument("--model", type=saved_file("zip"), required=True, help="A GCMR run's model zip (its settings and sizes).")
+    parser.add_argument("--replay-buffer", type=saved_file("pkl"), required=True, help="The buffer saved with that model.")
     parser.add_argument("--start", type=int, default=None, help="Step of the first round (default: the model's dynamics_start_step).")
     parser.add_argument("--every", type=int, default=None, help="Env steps between rounds (default: the model's dynamics_train_freq).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the ensemble's initialisation and draws (default: %(default)s).")
