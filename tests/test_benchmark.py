@@ -116,11 +116,12 @@ def test_a_missing_checkpoint_file_is_a_usage_error_that_names_it(command: str, 
     env = [] if command == "refit" else ["--env", "PointMazeU-v0"]
     out = ["--out", str(tmp_path / "out")] if command == "refit" else []
     # SB3's loaders also accept a name without its suffix, so "model" and "buffer" are found.
-    for model, buffer, flag, lost in (("lost.zip", "buffer", "--model", "lost.zip"), ("model", "lost.pkl", "--replay-buffer", "lost.pkl")):
+    for flag, model, buffer in (("--model", "lost.zip", "buffer"), ("--replay-buffer", "model", "lost.pkl")):
         argv = [command, *env, "--model", str(tmp_path / model), "--replay-buffer", str(tmp_path / buffer), *out]
         with pytest.raises(SystemExit) as exit_info:
             main(argv)
         assert exit_info.value.code == 2
+        lost = model if flag == "--model" else buffer
         assert f"argument {flag}: no such file: {tmp_path / lost}" in capsys.readouterr().err
 
 
