@@ -8,7 +8,7 @@ from stable_baselines3.common.save_util import save_to_pkl
 
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main
-from sb3_hrl.benchmark.explore import MazeDistance, explore_blocks
+from sb3_hrl.benchmark.explore import MazeDistance, SuccessDistance, explore_blocks
 from sb3_hrl.buffers import HierarchicalReplayBuffer
 from sb3_hrl.envs.tasks import TASKS
 
@@ -85,6 +85,18 @@ def test_blocks_measure_reach_movement_and_progress() -> None:
     assert second.closest_to_goal == pytest.approx(2.25)
 
 
+def test_success_distance_measures_to_each_segments_goal() -> None:
+    buffer = two_step_buffer()
+    buffer.high.ring.data["desired_goal"][:] = th.tensor([4.0, 3.0])
+    # On the first entry only (x): the goal's y = 3 is not read, so the distances are those to x = 4.
+    first, second = explore_blocks(buffer, 8, True, SuccessDistance(dims=1), block=4)
+    assert first.closest_to_goal == pytest.approx(3.25)  # the states before steps 1-4: x = 0 ... 0.75
+    assert second.closest_to_goal == pytest.approx(2.25)  # ... before steps 5-8: x = 1.0 ... 1.75
+    (both,) = explore_blocks(buffer, 8, True, SuccessDistance(), block=8)
+    assert both.closest_to_goal == pytest.approx(np.hypot(2.25, 3.0))
+    assert both.segments == 4
+
+
 def test_absolute_subgoals_are_targets_themselves() -> None:
     first, second = explore_blocks(two_step_buffer(), 8, False, StraightLine(), block=4)
     # Target (1, 0): the first segment (0 -> 0.5) is asked 1 and left 0.5, the second (0.5 -> 1) asked 0.5, left 0.
@@ -142,11 +154,23 @@ def test_command_names_a_buffer_of_another_algorithm(trained: tuple[Path, Path],
         main(argv)
 
 
-def test_command_wants_a_maze(trained: tuple[Path, Path]) -> None:
-    model, buffer = trained
-    argv = ["explore", "--env", "Reacher3D-v0", "--model", str(model), "--replay-buffer", str(buffer)]
-    with pytest.raises(SystemExit, match="Reacher3D-v0 is not a maze task"):
-        main(argv)
+def test_command_reads_a_task_without_a_maze(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    model = HierarchicalTD3("MultiInputPolicy", "PusherGoal-v0", "hiro", learning_starts=50, buffer_size=500, seed=0)
+    model.learn(100)
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    argv = ["explore", "--env", "PusherGoal-v0", "--model", str(tmp_path / "model.zip"), "--replay-buffer", str(tmp_path / "buffer.pkl")]
+    assert main(argv) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0] == (
+        "PusherGoal-v0: closest to goal is the distance to the episode's own goal on the first 2 goal entries; "
+        "the task's success radius is 0.25."
+    )
+    # c = 5 on the arms: 100 steps are 20 segments; the puck starts about 0.29 from the goal and the arm cannot
+    # push it there in 100 random steps.
+    row = lines[3].split(" | ")
+    assert row[:2] == ["| 0-100", "20"]
+    assert 0.25 < float(row[-1].rstrip(" |")) < 0.4
 
 
 def test_command_prints_the_dynamics_models_health(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

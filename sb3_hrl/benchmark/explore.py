@@ -10,8 +10,11 @@ ant may be getting further along the maze. Both are in the replay buffer, block 
 - ``left / asked``: median of the distance left to the target after the c steps over the distance asked
   (1: no closer, 0: reached).
 - ``moved``: median distance between the segment's first and last achieved goals.
-- ``closest to goal``: the shortest distance through the maze (around the walls) from any achieved goal of the
-  block's low-level steps to the task's evaluation goal; the start's is printed above the table.
+- ``closest to goal``: on a maze of the suite, the shortest distance through the maze (around the walls) from any
+  achieved goal of the block's low-level steps to the task's evaluation goal; the start's is printed above the
+  table. On every other task (the arms, gymnasium-robotics' envs with their random goals), the smallest distance
+  of an achieved goal of the block's segments to its episode's own goal, on the dimensions the task's success test
+  reads: below the success radius printed above the table, the episode succeeded at that step.
 
 For a model with a dynamics model (GCMR), the health of its latest training rounds follows (``dynamics_history``).
 
@@ -20,6 +23,8 @@ Example, on a zoo checkpoint (``--save-replay-buffer`` writes the buffer beside 
     python -m sb3_hrl.benchmark explore --env AntMazeU-v0 \\
         --model logs/hier_td3/AntMazeU-v0_1/rl_model_200000_steps.zip \\
         --replay-buffer logs/hier_td3/AntMazeU-v0_1/rl_model_replay_buffer_200000_steps.pkl
+
+The same form reads any task's run, e.g. ``--env PusherGoal-v0`` or ``--env PointMaze_Large-v3``.
 
 The low-level buffer is a ring: once it has wrapped, the table starts at the first block it still holds whole.
 """
@@ -34,8 +39,7 @@ from stable_baselines3.common.save_util import load_from_pkl, load_from_zip_file
 
 from sb3_hrl.benchmark import saved_file
 from sb3_hrl.buffers import HierarchicalReplayBuffer, TensorRing
-from sb3_hrl.envs.tasks import TASKS, MazeSpec
-from sb3_hrl.plot import maze_task
+from sb3_hrl.envs.tasks import ALL_TASKS, MazeSpec
 
 GRID_STEPS_PER_CELL = 8
 """Resolution of the maze-distance grid: a maze cell is split into this many steps per side."""
@@ -116,6 +120,20 @@ class MazeDistance:
         return out
 
 
+class SuccessDistance:
+    """Distance of achieved goals to their episode's goal on the first ``dims`` goal entries (the success test's).
+
+    :param dims: How many leading goal dimensions the task's success test reads; ``None``: all of them.
+    """
+
+    def __init__(self, dims: int | None = None) -> None:
+        self.dims = dims
+
+    def __call__(self, achieved: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """Distances [...] of achieved goals [..., goal_dim] to desired goals broadcast to their shape."""
+        return np.linalg.norm(achieved[..., : self.dims] - desired[..., : self.dims], axis=-1)
+
+
 def _chronological(ring: TensorRing, field: str) -> np.ndarray:
     """A ring field's rows from oldest to newest, as float64 numpy."""
     return ring.data[field][ring.latest_indices(len(ring)).flip(0)].double().numpy()
@@ -125,7 +143,7 @@ def explore_blocks(
     buffer: HierarchicalReplayBuffer,
     num_timesteps: int,
     relative_subgoals: bool,
-    maze_distance: MazeDistance,
+    to_goal: MazeDistance | SuccessDistance,
     block: int,
 ) -> list[Block]:
     """Per-block statistics of a run's replay buffer.
@@ -134,7 +152,8 @@ def explore_blocks(
     :param num_timesteps: The model's step counter when the buffer was saved; one low-level row was written per
         env step (less one per resume, see :data:`MAX_MISSING_STEPS`), so the newest row is step ``num_timesteps``.
     :param relative_subgoals: Whether the run's subgoals are a change of achieved goal (the model's setting).
-    :param maze_distance: Distance through the maze to the evaluation goal.
+    :param to_goal: What ``closest to goal`` measures: a :class:`MazeDistance` (through the maze to the evaluation
+        goal, from every low-level step) or a :class:`SuccessDistance` (to each segment's own goal).
     :param block: Env steps per block.
     :raises ValueError: When the buffer cannot be the model's (it holds more steps than the model took, or more
         than :data:`MAX_MISSING_STEPS` fewer while it has not wrapped), or holds no full segment.
@@ -147,13 +166,21 @@ def explore_blocks(
             "saved with this model (a zoo checkpoint's rl_model_replay_buffer_<k>_steps.pkl for rl_model_<k>_steps.zip)."
         )
     low_steps = missing + 1 + np.arange(len(low))
-    closest = maze_distance(_chronological(low, "achieved_goal"))
 
     # A segment's steps are its length; counting back from the newest step gives the step each segment ended at
     # (to within the c steps of the segment in progress at the save, which the buffer does not hold yet).
     length = _chronological(high, "length").astype(int)
     segment_end = num_timesteps - np.cumsum(length[::-1])[::-1] + length
     achieved = _chronological(high, "achieved_goals")
+    if isinstance(to_goal, SuccessDistance):
+        # The k-th achieved goal of a segment is the state before step segment_end - length + 1 + k, as a
+        # low-level row's achieved goal is the state before its step; entries past the segment's length are padding.
+        k = np.arange(c + 1)
+        goal_steps = (segment_end - length + 1)[:, None] + k
+        closest = np.where(k <= length[:, None], to_goal(achieved, _chronological(high, "desired_goal")[:, None]), np.inf)
+        goal_steps, closest = goal_steps.ravel(), closest.ravel()
+    else:
+        goal_steps, closest = low_steps, to_goal(_chronological(low, "achieved_goal"))
     subgoal = _chronological(high, "subgoal")
     target = achieved[:, 0] + subgoal if relative_subgoals else subgoal
     asked = np.linalg.norm(target - achieved[:, 0], axis=1)
@@ -170,7 +197,7 @@ def explore_blocks(
     for start in range(first_block, num_timesteps, block):
         end = min(start + block, num_timesteps)
         in_segments = full & (segment_end > start) & (segment_end <= end)
-        in_steps = (low_steps > start) & (low_steps <= end)
+        in_steps = (goal_steps > start) & (goal_steps <= end)
         if not in_segments.any() or not in_steps.any():
             continue
         blocks.append(
@@ -203,7 +230,7 @@ def markdown_table(blocks: list[Block]) -> str:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--env", required=True, choices=sorted(TASKS), help="Maze task the run trained on.")
+    parser.add_argument("--env", required=True, choices=sorted(ALL_TASKS), help="Task the run trained on.")
     parser.add_argument(
         "--model", type=saved_file("zip"), required=True, help="The run's model zip (settings and step counter)."
     )
@@ -214,9 +241,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def main(args: argparse.Namespace) -> int:
     if args.block < 1:
         raise SystemExit(f"--block must be >= 1, got {args.block}.")
+    task = ALL_TASKS[args.env].env
     try:
-        task = maze_task(args.env, "the table measures distances through a maze")
-        distance = MazeDistance(task, task.eval_goal)
+        to_goal = MazeDistance(task, task.eval_goal) if isinstance(task, MazeSpec) else SuccessDistance(_success_dims(task))
         data, _, _ = load_from_zip_file(args.model, device="cpu", print_system_info=False)
         if data is None or "relative_subgoals" not in data:
             raise ValueError(f"{args.model} is not a HierarchicalTD3 model (saved by HierarchicalTD3.save).")
@@ -226,18 +253,30 @@ def main(args: argparse.Namespace) -> int:
                 f"{args.replay_buffer} holds a {type(buffer).__name__}, not a HierarchicalTD3 replay buffer (saved by "
                 "model.save_replay_buffer, or by the zoo's --save-replay-buffer)."
             )
-        blocks = explore_blocks(buffer, data["num_timesteps"], data["relative_subgoals"], distance, args.block)
+        blocks = explore_blocks(buffer, data["num_timesteps"], data["relative_subgoals"], to_goal, args.block)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from None
-    start, which = (task.start, "start") if task.start is not None else (task.start_cells()[0], "first start cell")
-    from_start = distance(np.array([start]))[0]
-    print(f"{args.env}: the {which} {start} is {from_start:.2f} from the goal {task.eval_goal} through the maze.")
+    if isinstance(to_goal, MazeDistance):
+        start, which = (task.start, "start") if task.start is not None else (task.start_cells()[0], "first start cell")
+        from_start = to_goal(np.array([start]))[0]
+        print(f"{args.env}: the {which} {start} is {from_start:.2f} from the goal {task.eval_goal} through the maze.")
+    else:
+        dims = "all goal entries" if to_goal.dims is None else f"the first {to_goal.dims} goal entries"
+        print(
+            f"{args.env}: closest to goal is the distance to the episode's own goal on {dims}; "
+            f"the task's success radius is {task.success_radius}."
+        )
     print(markdown_table(blocks))
     history = data.get("dynamics_history") or []
     if history:
         print(f"\nThe dynamics model's health at its training rounds (sb3_hrl.gcmr.HEALTH_COLUMNS), last {HEALTH_ROWS}:")
         print(health_table(history[-HEALTH_ROWS:]))
     return 0
+
+
+def _success_dims(task: object) -> int | None:
+    """The goal entries a task's success test reads (an sb3-hrl task's ``success_dims``; a stock env's: all)."""
+    return getattr(task, "success_dims", None)
 
 
 HEALTH_ROWS = 10
