@@ -69,11 +69,13 @@ class Method:
     """
     One method, as the configuration of ``HierarchicalTD3`` that selects it.
 
+    :param label: How plots and results tables name the method.
     :param description: What the method adds, for the file header.
     :param groups: The :class:`Hyperparams` groups whose per-task values the method uses.
     :param constants: Values the method sets on every task (they override the task's shared values).
     """
 
+    label: str
     description: str
     groups: tuple[str, ...]
     constants: Mapping[str, Any]
@@ -81,41 +83,48 @@ class Method:
 
 METHODS: dict[str, Method] = {
     "hiro": Method(
+        "HIRO",
         "HIRO (Nachum et al., 2018): HierarchicalTD3 with off-policy correction, no guidance.",
         ("core",),
         {},
     ),
     "hrac": Method(
+        "HRAC",
         "HRAC (Zhang et al., 2020): HIRO plus the adjacency constraint on the high-level actor, with HRAC's\n"
         "lambda_adj 20 and its adjacency of up to c - 1 steps (adjacency_factor 1.0).",
         ("core", "adjacency"),
         {"adjacency_coef": 20.0, "adjacency_factor": 1.0},
     ),
     "higl": Method(
+        "HIGL",
         "HIGL (Kim et al., 2021): landmark-guided subgoals through the adjacency network's hinge, lambda_landmark 20,\n"
         "HIGL's landmark counts and pseudo-landmark shifts.",
         ("core", "adjacency", "landmarks"),
         {"adjacency_coef": 0.0, "landmark_loss": "higl", "landmark_coef": 20.0},
     ),
     "aclg": Method(
+        "ACLG",
         "ACLG (Wang et al., the GCMR paper's baseline): the adjacency constraint plus the disentangled landmark\n"
         "term ||sg_pseudo - (ag + sg)||^2.",
         ("core", "adjacency", "landmarks"),
         {"landmark_loss": "aclg"},
     ),
     "gcmr": Method(
+        "GCMR",
         "GCMR on the HIRO core: model-based off-policy correction with soft relabelling, the model-inferred\n"
         "gradient penalty and one-step rollout planning, no landmark guidance.",
         ("core", "gcmr"),
         GCMR,
     ),
     "aclg_gcmr": Method(
+        "ACLG+GCMR",
         "ACLG + GCMR (Wang et al.), the GCMR paper's method: ACLG's guidance with GCMR's model-based correction,\n"
         "gradient penalty and one-step rollout planning.",
         ("core", "adjacency", "landmarks", "gcmr"),
         {"landmark_loss": "aclg", **GCMR},
     ),
     "aclg_gcmr_reference": Method(
+        "ACLG+GCMR (reference code)",
         "ACLG + GCMR as the authors' code runs it, the control for claims about the method: the reference's\n"
         "segment dynamics model (first action -> c-step change) with its training and one-sided sampling, target\n"
         "networks moved after every critic update, the penalty bound / 2048, Huber TD losses, critic weight decay\n"

@@ -709,17 +709,7 @@ def configs_with_results(env_id: str, out: Path, presets: Path | None) -> list[C
     return found
 
 
-METHOD_NAMES = {
-    "hiro": "HIRO",
-    "hrac": "HRAC",
-    "higl": "HIGL",
-    "aclg": "ACLG",
-    "gcmr": "GCMR",
-    "aclg_gcmr": "ACLG+GCMR",
-    "aclg_gcmr_reference": "ACLG+GCMR (reference code)",
-    "td3_her": "TD3+HER",
-    "td3": "TD3",
-}
+METHOD_NAMES = {**{name: method.label for name, method in METHODS.items()}, "td3_her": "TD3+HER", "td3": "TD3"}
 """How the plot and the results table name a method (a key of ``METHODS``) or a flat configuration."""
 METHOD_COLOURS = {
     "HIRO": "tab:blue",
