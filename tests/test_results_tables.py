@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from sb3_hrl.benchmark.results import markdown, summary_rows
+from sb3_hrl.benchmark.results import FIRST_SUCCESS_COLUMNS, first_success_rows, markdown, summary_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = ("README.md", "docs/results.md")
@@ -65,3 +65,23 @@ def test_results_tables_equal_the_results_command(page: str) -> None:
             f"{'extra on the page' if len(table) > len(expected) else 'missing on the page'}: "
             f"{(table[len(expected):] or expected[len(table):])}"
         )
+
+
+WHICH_METHOD = re.compile(r"<!-- which-method: [^\n]*-->\n(?P<table>.*?)\n<!-- /which-method -->", re.S)
+
+
+def test_which_method_rows_equal_the_first_success_command() -> None:
+    match = WHICH_METHOD.search((ROOT / "README.md").read_text())
+    assert match, "README.md: no which-method table between its markers"
+    header, rule, *rows = match["table"].splitlines()
+    assert [header, rule] == markdown([], FIRST_SUCCESS_COLUMNS).splitlines()
+    tasks = list(dict.fromkeys(row.split(" | ")[0].strip("| `") for row in rows))
+    expected = [
+        line
+        for task in tasks
+        for line in markdown(first_success_rows(task, ROOT / "benchmarks" / task), FIRST_SUCCESS_COLUMNS).splitlines()[2:]
+    ]
+    assert rows == expected, (
+        "README.md's which-method rows differ from `python -m sb3_hrl.benchmark results --env <task> --out "
+        f"benchmarks/<task> --first-success`:\n  page:    {rows}\n  command: {expected}"
+    )

@@ -23,6 +23,10 @@ model, so it has a row of its own, labelled so (see ``learn.method_label``). The
 Where the seeds stopped at different steps (one still training), the steps and both success columns are given per
 seed, since a mean over seeds at different points of training is no point of any curve.
 
+``--first-success`` prints instead, per method, the samples and training hours to each seed's first success and
+the mean success over the last 50k steps (the README's "Which method should I use" rows; runs of the pre-0.2.0
+models are left out: they are not what the method trains today).
+
 ``--plot`` also redraws the folder's ``<env>_success_rate.png`` from the same runs, each to its own end (see
 ``learn.curves_figure``).
 """
@@ -36,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_hrl.benchmark.learn import first_success, plot_folder, read_csv, read_meta, runs_by_method
+from sb3_hrl.benchmark.learn import OTHER_MODEL, PRE_FIX, first_success, plot_folder, read_csv, read_meta, runs_by_method
 from sb3_hrl.presets import PRESETS, RUN_SETTINGS
 
 LAST_STEPS = 50_000
@@ -115,9 +119,43 @@ def summary_rows(env_id: str, out: Path) -> list[dict[str, str]]:
     return rows
 
 
-def markdown(rows: list[dict[str, str]]) -> str:
-    lines = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
-    lines += ["| " + " | ".join(row[column] for column in COLUMNS) + " |" for row in rows]
+FIRST_SUCCESS_COLUMNS = (
+    "task", "method", "samples to the first success, per seed", "hours to it", "mean success, last 50k",
+)  # fmt: skip
+
+
+def first_success_rows(env_id: str, out: Path) -> list[dict[str, str]]:
+    """Per method of ``env_id`` in ``out``, the samples and hours to each seed's first success (see the docstring)."""
+    late = {row["method"]: row["mean, last 50k"] for row in summary_rows(env_id, out)}
+    rows = []
+    for label, runs in runs_by_method(env_id, out).items():
+        if PRE_FIX in label or OTHER_MODEL in label:
+            continue
+        samples, hours = [], []
+        for config, seed in runs:
+            curve = read_csv(out / f"{env_id}_{config}_seed{seed}.csv")
+            step = first_success(curve)
+            if step is None:
+                samples.append("none")
+                hours.append(f"none by {_steps(curve['steps'][-1])}")
+            else:
+                samples.append(_steps(step))
+                hours.append(f"{curve['wall_time_s'][curve['steps'] == step][0] / 3600:.1f}")
+        rows.append(
+            {
+                "task": f"`{env_id}`",
+                "method": label,
+                "samples to the first success, per seed": ", ".join(samples),
+                "hours to it": ", ".join(hours),
+                "mean success, last 50k": late[label],
+            }
+        )
+    return rows
+
+
+def markdown(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMNS) -> str:
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    lines += ["| " + " | ".join(row[column] for column in columns) + " |" for row in rows]
     return "\n".join(lines)
 
 
@@ -136,6 +174,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, help="Task id, e.g. AntMazeU-v0.")
     parser.add_argument("--out", type=Path, required=True, help="The folder of the learn results, e.g. benchmarks/AntMazeU-v0.")
     parser.add_argument(
+        "--first-success",
+        action="store_true",
+        help="Print the samples and hours to each seed's first success per method instead of the full table.",
+    )
+    parser.add_argument(
         "--plot", action="store_true", help="Also redraw <out>/<env>_success_rate.png from the folder's runs."
     )
 
@@ -144,7 +187,7 @@ def main(args: argparse.Namespace) -> int:
     rows = summary_rows(args.env, args.out)
     if not rows:
         raise SystemExit(f"No run of {args.env} in {args.out}: expected files {args.env}_<config>_seed<s>.csv.")
-    print(markdown(rows))
+    print(markdown(first_success_rows(args.env, args.out), FIRST_SUCCESS_COLUMNS) if args.first_success else markdown(rows))
     if args.plot:
         png, drawn = redraw(args.env, args.out)
         print(f"plot: {png} ({', '.join(drawn)})" if png else "plot: no run with a JSON to draw")
