@@ -184,10 +184,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    rows = summary_rows(args.env, args.out)
-    if not rows:
+    if not runs_by_method(args.env, args.out):
         raise SystemExit(f"No run of {args.env} in {args.out}: expected files {args.env}_<config>_seed<s>.csv.")
-    print(markdown(first_success_rows(args.env, args.out), FIRST_SUCCESS_COLUMNS) if args.first_success else markdown(rows))
+    if args.first_success:
+        print(markdown(first_success_rows(args.env, args.out), FIRST_SUCCESS_COLUMNS))
+    else:
+        print(markdown(summary_rows(args.env, args.out)))
     if args.plot:
         png, drawn = redraw(args.env, args.out)
         print(f"plot: {png} ({', '.join(drawn)})" if png else "plot: no run with a JSON to draw")
