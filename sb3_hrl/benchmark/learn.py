@@ -843,7 +843,7 @@ def curves_figure(env_id: str, curves: dict[str, list[Curve]], schedule: Schedul
     limit = (len(curves) - 1) / 2 * METHOD_OFFSET
     axes.set_xlabel("env steps")
     axes.xaxis.set_major_formatter(FuncFormatter(lambda step, _: f"{step / 1000:g}k" if step else "0"))
-    axes.set_ylabel("success rate (evaluation goal)")
+    axes.set_ylabel("success rate")
     axes.set_ylim(-0.03 - limit, 1.03 + limit)
     axes.set_yticks(np.linspace(0, 1, 6))
     episodes = f"{schedule.eval_episodes} episode{'s' * (schedule.eval_episodes > 1)}"
