@@ -4,6 +4,7 @@ command's CSVs, skipping and plot, and a tiny real zoo run (slow)."""
 from __future__ import annotations
 
 import json
+import re
 import shlex
 import sys
 import zipfile
@@ -626,7 +627,8 @@ def test_flop_model_defaults_follow_the_algorithm() -> None:
 def test_results_table_summarises_each_method(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     from sb3_hrl.benchmark.results import summary_rows
 
-    with pytest.raises(SystemExit, match=f"No run of {ENV_ID} in {tmp_path}: expected files {ENV_ID}_<config>_seed<s>.csv"):
+    empty = re.escape(f"No run of {ENV_ID} in {tmp_path}: expected files {ENV_ID}_<config>_seed<s>.csv")
+    with pytest.raises(SystemExit, match=empty):
         main(["results", "--env", ENV_ID, "--out", str(tmp_path), "--first-success"])
     header = ",".join(CSV_COLUMNS)
     for seed, rates in ((0, "0,0,1,1"), (1, "0,0,0,1")):
