@@ -27,6 +27,11 @@ seed, since a mean over seeds at different points of training is no point of any
 the mean success over the last 50k steps (the README's "Which method should I use" rows; runs of the pre-0.2.0
 models are left out: they are not what the method trains today).
 
+``--windows 50000,80000`` prints instead, per method, the mean success over the evaluations in each window of
+steps that the given step counts bound (here up to 50k, over 50k-80k, and after 80k to the end) and at the last
+evaluation, each a mean over the seeds of the seed's mean over the window: the shape of the curves that the
+summary's two success columns average away. All the folder's runs must have ended at the same step.
+
 ``--plot`` also redraws the folder's ``<env>_success_rate.png`` from the same runs, each to its own end (see
 ``learn.curves_figure``).
 """
@@ -153,6 +158,62 @@ def first_success_rows(env_id: str, out: Path) -> list[dict[str, str]]:
     return rows
 
 
+def window_table(env_id: str, out: Path, bounds: tuple[int, ...]) -> tuple[tuple[str, ...], list[dict[str, str]]]:
+    """The columns and, per method, the rows of ``--windows``: mean success per window of steps (see the docstring).
+
+    A column is named by the first and last evaluated steps of its window over the folder's runs. Runs that end at
+    different steps, a bound at or past their end and a run with no evaluation in a window are errors: each would
+    average parts of curves that are not the same window.
+    """
+    methods = {label: [read_csv(out / f"{env_id}_{config}_seed{seed}.csv") for config, seed in runs]
+               for label, runs in runs_by_method(env_id, out).items()}  # fmt: skip
+    curves = [curve for method in methods.values() for curve in method]
+    ends = sorted({int(curve["steps"][-1]) for curve in curves})
+    if len(ends) > 1:
+        raise ValueError(f"--windows: the runs of {env_id} end at different steps ({', '.join(map(_steps, ends))}), "
+                         "and a window of one is no window of another; compare them when all have finished.")
+    if bounds[-1] >= ends[0]:
+        raise ValueError(f"--windows {','.join(map(str, bounds))}: the runs of {env_id} end at {_steps(ends[0])}; "
+                         "give step counts below that.")
+    edges = (0, *bounds, ends[0])
+
+    def window(curve: dict[str, np.ndarray], index: int) -> np.ndarray:
+        return (curve["steps"] > edges[index]) & (curve["steps"] <= edges[index + 1])
+
+    names = []
+    for index in range(len(edges) - 1):
+        steps = np.concatenate([curve["steps"][window(curve, index)] for curve in curves])
+        if steps.size == 0:
+            raise ValueError(f"--windows {','.join(map(str, bounds))}: no run of {env_id} has an evaluation in "
+                             f"{_steps(edges[index])}-{_steps(edges[index + 1])}; give bounds further apart.")
+        first, last = _steps(steps.min()), _steps(steps.max())
+        names.append(first if first == last else f"{first}-{last}")
+    columns = ("method", *names, f"at {_steps(ends[0])}")
+    rows = []
+    for label, method in methods.items():
+        means = []
+        for index in range(len(names)):
+            inside = [curve["success_rate"][window(curve, index)] for curve in method]
+            if any(values.size == 0 for values in inside):
+                raise ValueError(f"--windows: a {label} run of {env_id} has no evaluation in {names[index]}; "
+                                 "give bounds further apart.")
+            means.append(f"{np.mean([values.mean() for values in inside]):.2f}")
+        end = np.mean([curve["success_rate"][-1] for curve in method])
+        rows.append(dict(zip(columns, (label, *means, f"{end:.2f}"))))
+    return columns, rows
+
+
+def step_bounds(text: str) -> tuple[int, ...]:
+    """``--windows``' argument: increasing positive step counts, comma-separated."""
+    try:
+        bounds = tuple(int(word) for word in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected step counts separated by commas, e.g. 50000,80000") from None
+    if any(bound <= 0 for bound in bounds) or list(bounds) != sorted(set(bounds)):
+        raise argparse.ArgumentTypeError(f"{text!r}: the step counts must be positive and increasing, e.g. 50000,80000")
+    return bounds
+
+
 def markdown(rows: list[dict[str, str]], columns: tuple[str, ...] = COLUMNS) -> str:
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(row[column] for column in columns) + " |" for row in rows]
@@ -173,10 +234,17 @@ def redraw(env_id: str, out: Path) -> tuple[Path | None, list[str]]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, help="Task id, e.g. AntMazeU-v0.")
     parser.add_argument("--out", type=Path, required=True, help="The folder of the learn results, e.g. benchmarks/AntMazeU-v0.")
-    parser.add_argument(
+    table = parser.add_mutually_exclusive_group()
+    table.add_argument(
         "--first-success",
         action="store_true",
         help="Print the samples and hours to each seed's first success per method instead of the full table.",
+    )
+    table.add_argument(
+        "--windows",
+        type=step_bounds,
+        metavar="STEPS,...",
+        help="Print instead the mean success per method over the windows of steps these bound, e.g. 50000,80000.",
     )
     parser.add_argument(
         "--plot", action="store_true", help="Also redraw <out>/<env>_success_rate.png from the folder's runs."
@@ -188,6 +256,12 @@ def main(args: argparse.Namespace) -> int:
         raise SystemExit(f"No run of {args.env} in {args.out}: expected files {args.env}_<config>_seed<s>.csv.")
     if args.first_success:
         print(markdown(first_success_rows(args.env, args.out), FIRST_SUCCESS_COLUMNS))
+    elif args.windows:
+        try:
+            columns, rows = window_table(args.env, args.out, args.windows)
+        except ValueError as error:
+            raise SystemExit(str(error)) from None
+        print(markdown(rows, columns))
     else:
         print(markdown(summary_rows(args.env, args.out)))
     if args.plot:
