@@ -662,21 +662,24 @@ def test_results_windows_average_each_window_per_seed_then_over_seeds(tmp_path: 
 
     steps = [1000, 2000, 3000, 4000, 5000]
     write_run(tmp_path, "hiro", 0, steps, [0.0, 1.0, 0.0, 1.0, 1.0])
-    write_run(tmp_path, "hiro", 1, steps, [0.0, 0.0, 1.0, 0.0, 0.0])
+    write_run(tmp_path, "hiro", 1, [1000, 3000, 5000], [1.0, 1.0, 0.0], eval_freq=2000)  # fewer evaluations
     write_run(tmp_path, "td3_her", 0, steps, [1.0, 1.0, 0.0, 0.0, 0.5])
     columns, rows = window_table(ENV_ID, tmp_path, (2000, 3000))
     assert columns == ("method", "1k-2k", "3k", "4k-5k", "at 5k")
-    assert rows == [
-        {"method": "HIRO", "1k-2k": "0.25", "3k": "0.50", "4k-5k": "0.50", "at 5k": "0.50"},
+    assert rows == [  # HIRO's 1k-2k: (0.5 + 1.0) / 2 per seed first; pooling the three evaluations would give 0.67
+        {"method": "HIRO", "1k-2k": "0.75", "3k": "0.50", "4k-5k": "0.50", "at 5k": "0.50"},
         {"method": "TD3+HER", "1k-2k": "1.00", "3k": "0.00", "4k-5k": "0.25", "at 5k": "0.50"},
     ]
     assert main(["results", "--env", ENV_ID, "--out", str(tmp_path), "--windows", "2000,3000"]) == 0
     assert "| TD3+HER | 1.00 | 0.00 | 0.25 | 0.50 |" in capsys.readouterr().out
     with pytest.raises(SystemExit, match="the runs of .* end at 5k; give step counts below that"):
         main(["results", "--env", ENV_ID, "--out", str(tmp_path), "--windows", "2000,5000"])
-    with pytest.raises(SystemExit):
-        main(["results", "--env", ENV_ID, "--out", str(tmp_path), "--windows", "3000,2000"])
-    assert "must be positive and increasing" in capsys.readouterr().err
+    with pytest.raises(SystemExit, match=r"a run of .* has no evaluation in 1k-2k; give bounds further apart"):
+        main(["results", "--env", ENV_ID, "--out", str(tmp_path), "--windows", "1000,2000"])  # HIRO seed 1: none
+    for bad, why in (("3000,2000", "must be positive and increasing"), ("50k", "expected step counts")):
+        with pytest.raises(SystemExit):
+            main(["results", "--env", ENV_ID, "--out", str(tmp_path), "--windows", bad])
+        assert why in capsys.readouterr().err
     write_run(tmp_path, "hiro", 2, steps[:3], [0.0] * 3)  # still training: its windows are not the others'
     with pytest.raises(ValueError, match=r"end at different steps \(3k, 5k\)"):
         window_table(ENV_ID, tmp_path, (2000,))

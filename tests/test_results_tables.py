@@ -29,8 +29,8 @@ def printed(env_id: str, out: str, windows: str | None) -> list[str]:
 
 
 def command_tables(text: str) -> list[tuple[str, str, str | None, list[str]]]:
-    """(env, out, windows or None, table lines) of each fenced block whose last line is the ``results`` command; the table is the
-    run of ``|`` lines after the block and its blank lines (empty where none follows)."""
+    """(env, out, windows or None, table lines) of each fenced block whose last line is the ``results`` command; the
+    table is the run of ``|`` lines after the block and its blank lines (empty where none follows)."""
     lines = text.splitlines()
     found = []
     opening = None

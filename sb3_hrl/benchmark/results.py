@@ -182,24 +182,19 @@ def window_table(env_id: str, out: Path, bounds: tuple[int, ...]) -> tuple[tuple
 
     names = []
     for index in range(len(edges) - 1):
-        steps = np.concatenate([curve["steps"][window(curve, index)] for curve in curves])
-        if steps.size == 0:
-            raise ValueError(f"--windows {','.join(map(str, bounds))}: no run of {env_id} has an evaluation in "
+        if not all(window(curve, index).any() for curve in curves):
+            raise ValueError(f"--windows {','.join(map(str, bounds))}: a run of {env_id} has no evaluation in "
                              f"{_steps(edges[index])}-{_steps(edges[index + 1])}; give bounds further apart.")
+        steps = np.concatenate([curve["steps"][window(curve, index)] for curve in curves])
         first, last = _steps(steps.min()), _steps(steps.max())
         names.append(first if first == last else f"{first}-{last}")
     columns = ("method", *names, f"at {_steps(ends[0])}")
     rows = []
     for label, method in methods.items():
-        means = []
-        for index in range(len(names)):
-            inside = [curve["success_rate"][window(curve, index)] for curve in method]
-            if any(values.size == 0 for values in inside):
-                raise ValueError(f"--windows: a {label} run of {env_id} has no evaluation in {names[index]}; "
-                                 "give bounds further apart.")
-            means.append(f"{np.mean([values.mean() for values in inside]):.2f}")
+        means = [np.mean([curve["success_rate"][window(curve, index)].mean() for curve in method])
+                 for index in range(len(names))]  # fmt: skip
         end = np.mean([curve["success_rate"][-1] for curve in method])
-        rows.append(dict(zip(columns, (label, *means, f"{end:.2f}"))))
+        rows.append(dict(zip(columns, (label, *(f"{mean:.2f}" for mean in means), f"{end:.2f}"))))
     return columns, rows
 
 
