@@ -5,7 +5,7 @@ Importing the package registers its tasks with gymnasium.
 
 from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
 from sb3_hrl.dynamics import DynamicsEnsemble
-from sb3_hrl.envs import register_tasks
+from sb3_hrl.envs import make_env, register_tasks
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.hier_td3 import HierarchicalPolicy, HierarchicalState, HierarchicalTD3
 from sb3_hrl.methods import METHODS, method_kwargs
@@ -22,6 +22,7 @@ __all__ = [
     "LandmarkGraphCallback",
     "METHODS",
     "SubgoalScheme",
+    "make_env",
     "method_kwargs",
     "register_tasks",
 ]

@@ -12,6 +12,33 @@ import torch as th
 from gymnasium import spaces
 
 
+GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
+
+
+def check_goal_env_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
+    """Raise a ValueError that names what is expected unless the env is a goal-conditioned Dict env."""
+    expected = (
+        "HierarchicalTD3 needs a goal-conditioned env whose observation space is a gymnasium Dict with Box "
+        "entries 'observation', 'achieved_goal' and 'desired_goal' (the gymnasium-robotics GoalEnv layout)"
+    )
+    if not isinstance(observation_space, spaces.Dict):
+        raise ValueError(f"{expected}; got observation space {observation_space}.")
+    missing = [key for key in GOAL_KEYS if key not in observation_space.spaces]
+    if missing:
+        raise ValueError(f"{expected}; the Dict lacks {missing} (keys: {list(observation_space.spaces)}).")
+    for key in GOAL_KEYS:
+        space = observation_space[key]
+        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+            raise ValueError(f"{expected}; '{key}' must be a 1-D Box, got {space}.")
+    if observation_space["achieved_goal"].shape != observation_space["desired_goal"].shape:
+        raise ValueError(
+            f"{expected}; 'achieved_goal' {observation_space['achieved_goal'].shape} and 'desired_goal' "
+            f"{observation_space['desired_goal'].shape} must have the same shape."
+        )
+    if not isinstance(action_space, spaces.Box):
+        raise ValueError(f"HierarchicalTD3 needs a Box action space, got {action_space}.")
+
+
 class SubgoalScheme:
     """Relative or absolute subgoals over a box of the goal space.
 

@@ -23,8 +23,9 @@ from typing import Any, Callable, TypeVar
 import gymnasium as gym
 
 from sb3_hrl.dynamics import MAX_LOGVAR
-from sb3_hrl.envs.scale import goal_scale, scaled_settings
-from sb3_hrl.envs.tasks import ALL_TASKS, FETCH, Hyperparams, StockSpec
+from sb3_hrl.envs.scale import GoalScale, goal_scale, scaled_settings
+from sb3_hrl.envs.tasks import FETCH, Hyperparams, StockSpec, Task, find_task
+from sb3_hrl.goals import check_goal_env_spaces
 
 Function = TypeVar("Function", bound=Callable[..., Any])
 
@@ -148,88 +149,105 @@ def method_values(hyperparams: Hyperparams, method_name: str, overrides: Mapping
     return values
 
 
+# The caller's arguments that shape the derived settings: c (the Fetch box's reach), the family, and the low level's
+# reward scale and discount (the landmark thresholds are low-level values).
+SHAPING_ARGUMENTS = ("subgoal_freq", "relative_subgoals", "low_reward_scale", "gamma")
+
+
+def _hashable(value: Any) -> Any:
+    return tuple(value) if isinstance(value, list) else value
+
+
 @functools.lru_cache(maxsize=None)
-def _registered_scale_settings(env_id: str) -> tuple[tuple[str, Any], ...]:
-    """The scale settings of a stock task, read from the env as registered (made once per process)."""
-    task = ALL_TASKS[env_id]
+def _registered_scale(env_id: str, subgoal_freq: int, range_: Any, relative: bool | None, centre: Any) -> GoalScale:
+    """The goal scale of a registered env, read from one env made for it (once per process and arguments)."""
     env = gym.make(env_id)
     try:
-        return tuple(_scale_settings(env, task.hyperparams).items())
+        return goal_scale(env, subgoal_freq, range_, relative, centre)
     finally:
         env.close()
 
 
-def _scale_settings(env: Any, hyperparams: Hyperparams, subgoal_range: Any = None) -> dict[str, Any]:
-    scale = goal_scale(env, hyperparams.subgoal_freq, subgoal_range)
-    return _tuples(scaled_settings(scale, hyperparams.low_reward_scale, hyperparams.gamma))
-
-
-def task_hyperparams(env_id: str, env: Any = None) -> Hyperparams:
-    """
-    The per-task values of a task of the table: its entry's for sb3-hrl's tasks; for gymnasium-robotics' envs the
-    entry's with the scale settings derived from the env (``env`` if given, else one made from ``env_id``).
-    """
-    task = ALL_TASKS[env_id]
-    if not isinstance(task.env, StockSpec):
-        return task.hyperparams
-    settings = dict(_registered_scale_settings(env_id)) if env is None else _scale_settings(env, task.hyperparams)
-    return dataclasses.replace(task.hyperparams, **settings)
-
-
-def _env_id(env: Any) -> str | None:
-    """The registered id of a goal env (an id, a gymnasium env or an SB3 VecEnv), if it has one."""
-    from stable_baselines3.common.vec_env import VecEnv
-
+def _goal_scale(env: Any, subgoal_freq: int, overrides: Mapping[str, Any]) -> GoalScale:
+    arguments = (
+        subgoal_freq,
+        _hashable(overrides.get("subgoal_range")),
+        overrides.get("relative_subgoals"),
+        _hashable(overrides.get("subgoal_centre")),
+    )
     if isinstance(env, str):
-        return env
-    spec = env.get_attr("spec", indices=[0])[0] if isinstance(env, VecEnv) else env.spec
-    return None if spec is None else spec.id
+        return _registered_scale(env, *arguments)
+    return goal_scale(env, *arguments)
+
+
+def _check_goal_env(env: Any) -> None:
+    """The same named error as ``HierarchicalTD3`` without ``method`` gives, for an env that is no goal env."""
+    if isinstance(env, str):
+        probe = gym.make(env)
+        try:
+            check_goal_env_spaces(probe.observation_space, probe.action_space)
+        finally:
+            probe.close()
+    else:
+        check_goal_env_spaces(env.observation_space, env.action_space)
+
+
+def task_values(method: str, env: Any, overrides: Mapping[str, Any] | None = None) -> tuple[Task | None, dict[str, Any]]:
+    """
+    The task that ``env`` is (:func:`~sb3_hrl.envs.tasks.find_task`; ``None`` outside the table) and the method's
+    values on it, before the caller's ``overrides`` replace them (``policy_kwargs`` is the zoo's string).
+
+    sb3-hrl's tasks take their entry's values. gymnasium-robotics' envs take their kind's values with the settings that
+    follow the scale of the goal space derived from the env; any other goal env takes the values of its family
+    (relative subgoals: the maze values, absolute: the Fetch values) derived the same way. ``overrides`` of
+    :data:`SHAPING_ARGUMENTS`, and a ``subgoal_range`` (with ``subgoal_centre``) where the env has no scale, shape the
+    derived ones.
+    """
+    overrides = dict(overrides or {})
+    task = find_task(env)
+    if task is None:
+        _check_goal_env(env)
+    if task is not None and not isinstance(task.env, StockSpec):
+        hyperparams = task.hyperparams
+    else:
+        base = None if task is None else task.hyperparams
+        subgoal_freq = overrides.get("subgoal_freq", (base or FETCH).subgoal_freq)
+        scale = _goal_scale(env, subgoal_freq, overrides)
+        if base is None:
+            base = Hyperparams() if scale.relative else dataclasses.replace(FETCH, subgoal_range=None)
+        base = dataclasses.replace(base, **{k: v for k, v in overrides.items() if k in SHAPING_ARGUMENTS})
+        settings = scaled_settings(scale, base.low_reward_scale, base.gamma)
+        hyperparams = dataclasses.replace(base, **_tuples(settings))
+    method_overrides = dict(task.method_overrides.get(method, {})) if task is not None else {}
+    method_overrides.pop("n_timesteps", None)  # a zoo key (HIGL's longer runs), not an argument
+    return task, method_values(hyperparams, method, method_overrides)
 
 
 def method_kwargs(method: str, env: Any, **overrides: Any) -> dict[str, Any]:
     """
     The ``HierarchicalTD3`` arguments that run a method of the lineage on ``env``.
 
-    On a task of the table (:data:`~sb3_hrl.envs.tasks.ALL_TASKS`: sb3-hrl's tasks and gymnasium-robotics'
-    ``PointMaze_*``, ``AntMaze_*``, ``FetchPush-v4``, ``FetchPickAndPlace-v4``) these are the values of its zoo
-    preset block. On any other env with the gymnasium-robotics Dict observation they are the table's defaults for
-    its family (relative subgoals: the maze values; absolute: the Fetch values) with the settings that follow the
-    size of its goal space derived by the rules of :mod:`sb3_hrl.envs.scale`.
+    The values follow what the env is, never its id string: sb3-hrl's tasks take their entry of the task table,
+    every env of a kind of gymnasium-robotics' (point maze, ant maze, Fetch with or without an object, in every
+    registered variant) its kind's, and any other goal env its family's (relative subgoals: the maze values;
+    absolute: the Fetch values), each with the settings that follow the size of its goal space derived by the rules of
+    :mod:`sb3_hrl.envs.scale`. On a listed id they are the values of its zoo preset block, on any other the block
+    that the zoo derives for it.
 
     :param method: A key of :data:`METHODS`: ``"hiro"``, ``"hrac"``, ``"higl"``, ``"aclg"``, ``"gcmr"``,
         ``"aclg_gcmr"`` or ``"aclg_gcmr_reference"``.
     :param env: The env: an id, a gymnasium env or an SB3 VecEnv.
     :param overrides: Constructor arguments that replace the method's values.
     :return: Keyword arguments of ``HierarchicalTD3`` (without ``policy`` and ``env``).
-    :raises ValueError: An unknown method, or an env whose goal space has no scale to derive from (the message names
-        ``subgoal_range``).
+    :raises ValueError: An unknown method, an env that is no goal env, or an env whose goal space has no scale to
+        derive from (the message names ``subgoal_range``).
     """
     if method not in METHODS:
         raise ValueError(f"Unknown method {method!r}: use one of {tuple(METHODS)}.")
-    env_id = _env_id(env)
-    if env_id in ALL_TASKS:
-        task = ALL_TASKS[env_id]
-        hyperparams = task_hyperparams(env_id, None if isinstance(env, str) else env)
-        overrides_of_task = dict(task.method_overrides.get(method, {}))
-        overrides_of_task.pop("n_timesteps", None)  # a zoo key (HIGL's longer runs), not an argument
-        values = method_values(hyperparams, method, overrides_of_task)
-    else:
-        probe = gym.make(env) if isinstance(env, str) else env
-        try:
-            scale = goal_scale(probe, overrides.get("subgoal_freq", FETCH.subgoal_freq), overrides.get("subgoal_range"))
-            family = Hyperparams() if scale.relative else dataclasses.replace(FETCH, subgoal_range=None)
-            family = dataclasses.replace(family, **{k: v for k, v in overrides.items() if k in _HYPERPARAM_NAMES})
-            settings = scaled_settings(scale, family.low_reward_scale, family.gamma)
-            values = method_values(dataclasses.replace(family, **_tuples(settings)), method, {})
-        finally:
-            if isinstance(env, str):
-                probe.close()
+    _, values = task_values(method, env, overrides)
     values["policy_kwargs"] = _policy_kwargs(values["policy_kwargs"])
     values.update(overrides)
     return values
-
-
-_HYPERPARAM_NAMES = frozenset(spec.name for spec in dataclasses.fields(Hyperparams))
 
 
 def _tuples(settings: Mapping[str, Any]) -> dict[str, Any]:

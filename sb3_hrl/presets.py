@@ -15,12 +15,20 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from sb3_hrl.envs.tasks import ALL_TASKS, StockSpec, Task
-from sb3_hrl.methods import METHODS, method_values, task_hyperparams
+from sb3_hrl.envs.make import env_wrappers
+from sb3_hrl.envs.tasks import ALL_TASKS
+from sb3_hrl.methods import METHODS, task_values
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parents[1] / "hyperparams"
-TIME_FEATURE_WRAPPER = "sb3_hrl.envs.wrappers.TimeFeatureWrapper"
-SUCCESS_INFO_WRAPPER = "sb3_hrl.envs.wrappers.SuccessInfoWrapper"
+# The entry of a preset file's `default` block that names the preset: the zoo plugin derives the block of every id
+# that the file does not list from it (derived_block).
+DERIVE_KEY = "sb3_hrl_preset"
+DEFAULT_COMMENT = (
+    "# Every other id (the other variants of gymnasium-robotics' mazes and Fetch envs, a prefixed id, a goal env of\n"
+    "# your own): the plugin derives its block from this preset by the rule of sb3_hrl.method_kwargs.\n"
+)
+# The zoo budget of an env outside the table (the U maze's); `-n` sets another.
+OUTSIDE_TABLE_BUDGET = 500_000
 
 # Preset file name -> method. hier_td3.yml is what `python -m rl_zoo3.train --algo hier_td3` reads by default.
 PRESETS: dict[str, str] = {
@@ -59,38 +67,46 @@ RUN_SETTINGS: dict[str, tuple[str, Mapping[str, Any]]] = {
 }
 
 
-def block(env_id: str, method_name: str) -> dict[str, Any]:
+def block(env_id: str, name: str, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
     """
-    The zoo block of one task under one method.
+    The zoo block of one env under one preset: for a listed id the block of the file, for any other the one the zoo
+    derives (:func:`derived_block`).
 
-    :param env_id: A key of :data:`~sb3_hrl.envs.tasks.ALL_TASKS`.
-    :param method_name: A key of :data:`METHODS`.
-    :return: Zoo keys (``n_timesteps``, ``policy``, ``env_wrapper``) and ``HierarchicalTD3`` arguments.
+    :param env_id: A registered id.
+    :param name: A key of :data:`PRESETS`.
+    :param overrides: Values the caller sets, which shape the derived ones (see :func:`sb3_hrl.methods.task_values`).
+    :return: Zoo keys (``n_timesteps``, ``policy``, ``env_wrapper``), ``HierarchicalTD3`` arguments and the preset's run
+        settings.
     """
-    task = ALL_TASKS[env_id]
-    values: dict[str, Any] = {"n_timesteps": task.n_timesteps, "policy": "MultiInputPolicy"}
+    method_name = PRESETS[name]
+    task, values = task_values(method_name, env_id, overrides)
+    if task is None:
+        n_timesteps = OUTSIDE_TABLE_BUDGET
+    else:
+        n_timesteps = task.method_overrides.get(method_name, {}).get("n_timesteps", task.n_timesteps)
+    zoo: dict[str, Any] = {"n_timesteps": n_timesteps, "policy": "MultiInputPolicy"}
     wrappers = env_wrappers(task)
     if wrappers:
-        values["env_wrapper"] = list(wrappers)
-    values.update(method_values(task_hyperparams(env_id), method_name, task.method_overrides.get(method_name, {})))
-    return values
+        zoo["env_wrapper"] = list(wrappers)
+    return {**zoo, **values, **(RUN_SETTINGS[name][1] if name in RUN_SETTINGS else {})}
 
 
-def env_wrappers(task: Task) -> tuple[str, ...]:
-    """The zoo's ``env_wrapper`` list of a task: ``is_success`` for gymnasium-robotics' mazes, then the clock."""
-    wrappers: tuple[str, ...] = ()
-    if isinstance(task.env, StockSpec) and task.env.family == "maze":
-        wrappers += (SUCCESS_INFO_WRAPPER,)
-    if task.time_feature:
-        # The reference observation carries a clock feature (t * 0.001); sb3-contrib's wrapper supplies one.
-        wrappers += (TIME_FEATURE_WRAPPER,)
-    return wrappers
+def derived_block(env_id: str, default: Mapping[str, Any]) -> dict[str, Any]:
+    """
+    The block of an id that a preset file does not list, from the file's ``default`` block: the preset that
+    :data:`DERIVE_KEY` names, on the env, with the block's other entries (the caller's ``--hyperparams``) on top.
+    """
+    values = dict(default)
+    name = values.pop(DERIVE_KEY)
+    if name not in PRESETS:
+        raise ValueError(f"{DERIVE_KEY}: {name!r} names no preset of sb3-hrl: use one of {tuple(PRESETS)}.")
+    return {**block(env_id, name, values), **values}
 
 
 def preset(name: str) -> dict[str, dict[str, Any]]:
-    """Every task's block of the preset ``name`` (a key of :data:`PRESETS`), keyed by env id."""
-    settings = RUN_SETTINGS[name][1] if name in RUN_SETTINGS else {}
-    return {env_id: {**block(env_id, PRESETS[name]), **settings} for env_id in ALL_TASKS}
+    """Every listed task's block of the preset ``name`` (a key of :data:`PRESETS`), keyed by env id, and the
+    ``default`` block from which the zoo derives the block of any other id."""
+    return {**{env_id: block(env_id, name) for env_id in ALL_TASKS}, "default": {DERIVE_KEY: name}}
 
 
 def _scalar(value: Any) -> str:
@@ -127,8 +143,8 @@ def header(name: str) -> str:
         command = "python -m rl_zoo3.train --algo hier_td3 --env AntMazeU-v0"
         lines.append(f"Select with: {command} -conf hyperparams/{name}.yml")
     lines += [
-        "Per-task values: sb3_hrl/envs/tasks.py (TASKS, STOCK_TASKS) and the scale rules of sb3_hrl/envs/scale.py;",
-        "per-method values: sb3_hrl/presets.py (METHODS).",
+        "Per-task values: sb3_hrl/envs/tasks.py (TASKS, STOCK_FAMILIES) and the scale rules of sb3_hrl/envs/scale.py;",
+        "per-method values: sb3_hrl/methods.py (METHODS).",
         "The zoo evaluates every 25k steps over 5 episodes by default; the papers evaluate every 5k steps",
         "over 10 episodes: add `--eval-freq 5000 --eval-episodes 10` to reproduce their curves.",
         "Generated by `python -m sb3_hrl.presets` from the task table: do not edit, edit the table and rerun.",
@@ -140,6 +156,8 @@ def render(name: str) -> str:
     """The full text of ``hyperparams/<name>.yml``."""
     parts = [header(name)]
     for env_id, values in preset(name).items():
+        if env_id == "default":
+            parts.append(f"\n{DEFAULT_COMMENT.rstrip()}")
         parts.append(f"\n{env_id}:\n" + "".join(f"  {key}: {_scalar(value)}\n" for key, value in values.items()))
     return "".join(parts)
 

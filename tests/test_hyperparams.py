@@ -10,6 +10,7 @@ from sb3_hrl import HierarchicalTD3
 from sb3_hrl.envs import ALL_TASKS, TASKS, MazeSpec
 from sb3_hrl.methods import METHODS
 from sb3_hrl.presets import PRESETS, main, preset, render
+from sb3_hrl.presets import block as preset_block
 
 HYPERPARAMS = Path(__file__).resolve().parents[1] / "hyperparams"
 ZOO_KEYS = {"n_timesteps", "policy", "env_wrapper", "normalize", "n_envs", "frame_stack", "callback"}
@@ -36,6 +37,11 @@ def load(name: str) -> dict:
     return yaml.load((HYPERPARAMS / f"{name}.yml").read_text(), Loader=yaml.UnsafeLoader)
 
 
+def listed(name: str) -> dict:
+    """The blocks of the listed ids (without the ``default`` block that every other id is derived from)."""
+    return {env_id: block for env_id, block in load(name).items() if env_id != "default"}
+
+
 @pytest.mark.parametrize("name", PRESETS)
 def test_committed_file_is_the_generated_one(name: str) -> None:
     """The files can never drift from the task table: `python -m sb3_hrl.presets` rewrites them."""
@@ -57,6 +63,7 @@ def test_every_preset_file_is_generated() -> None:
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_has_every_task_and_only_known_keys(name: str) -> None:
     config = load(name)
+    assert config.pop("default") == {"sb3_hrl_preset": name}
     assert set(config) == set(ALL_TASKS), f"{name}.yml: {set(ALL_TASKS) ^ set(config)}"
     for env_id in ALL_TASKS:
         unknown = set(config[env_id]) - ARGUMENTS - ZOO_KEYS
@@ -80,7 +87,7 @@ def kwargs_of(block: dict) -> dict:
 
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_selects_its_method_and_builds(name: str) -> None:
-    for env_id, block in load(name).items():
+    for env_id, block in listed(name).items():
         kwargs = kwargs_of(block)
         for key, value in EXPECTED[name].items():
             assert kwargs.get(key, DEFAULTS[key]) == value, (name, env_id, key)
@@ -109,7 +116,7 @@ def test_gcmr_presets_carry_the_task_values() -> None:
 def test_maze_values_of_the_earlier_presets_are_kept() -> None:
     """The values the U-maze presets had before they were generated (the ant's noise, HIGL's and HRAC's settings)."""
     for name in PRESETS:
-        for env_id, block in load(name).items():
+        for env_id, block in listed(name).items():
             task = ALL_TASKS[env_id]
             if isinstance(task.env, MazeSpec):
                 assert block["low_noise_sigma"] == (1.0 if task.env.robot == "point" else 0.033)
@@ -123,7 +130,8 @@ def test_maze_values_of_the_earlier_presets_are_kept() -> None:
 
 
 def test_default_configuration_is_aclg_gcmr() -> None:
-    assert load("hier_td3") == load("aclg_gcmr")
+    assert listed("hier_td3") == listed("aclg_gcmr")
+    assert preset_block("PointMaze_Open-v3", "hier_td3") == preset_block("PointMaze_Open-v3", "aclg_gcmr")
 
 
 @pytest.mark.parametrize(("name", "precisions"), [("aclg_bf16", 1), ("aclg_gcmr_bf16", 2)])

@@ -49,7 +49,7 @@ def test_gymnasium_robotics_mazes_are_read_from_their_cell() -> None:
     assert ours.cell == 2.0
 
 
-@pytest.mark.parametrize("env_id", ["FetchPush-v4", "FetchPickAndPlace-v4"])
+@pytest.mark.parametrize("env_id", ["FetchPush-v4", "FetchPickAndPlace-v4", "FetchSlide-v4", "FetchReach-v4"])
 def test_the_fetch_box_holds_every_sampled_goal_and_object(env_id: str) -> None:
     env = gym.make(env_id)
     env.reset(seed=0)
@@ -65,6 +65,23 @@ def test_the_fetch_box_holds_every_sampled_goal_and_object(env_id: str) -> None:
 
 def test_a_bounded_box_sets_the_cell_and_an_unbounded_one_asks_for_the_range() -> None:
     assert goal_scale(PlaneGoalEnv()).cell == pytest.approx(10.0 / 3)
-    with pytest.raises(UnknownScaleError, match="pass subgoal_range=R"):
+    with pytest.raises(UnknownScaleError, match="Pass subgoal_range=R"):
         goal_scale(PlaneGoalEnv(bounded_goals=False))
     assert goal_scale(PlaneGoalEnv(bounded_goals=False), subgoal_range=5.0).cell == pytest.approx(2.0)
+
+
+def test_absolute_subgoals_take_the_goal_space_or_the_callers_box() -> None:
+    bounded = goal_scale(PlaneGoalEnv(), relative=False)  # the +-5 goal space itself, not 2.5 cells of 10/3
+    assert not bounded.relative and np.array_equal(bounded.low, [-5, -5]) and np.array_equal(bounded.high, [5, 5])
+    given = goal_scale(PlaneGoalEnv(bounded_goals=False), subgoal_range=[1.0, 2.0], relative=False, subgoal_centre=[3, 0])
+    assert np.array_equal(given.low, [2, -2]) and np.array_equal(given.high, [4, 2])
+    with pytest.raises(UnknownScaleError, match="absolute subgoals.*subgoal_centre"):
+        goal_scale(PlaneGoalEnv(bounded_goals=False), relative=False)
+    # Relative subgoals asked for on Fetch: L is a third of the widest side of its box.
+    fetch = gym.make("FetchReach-v4")
+    assert goal_scale(fetch, 5, relative=True).cell == pytest.approx(0.8 / 3)
+
+
+def test_hand_envs_ask_for_the_range() -> None:
+    with pytest.raises(UnknownScaleError, match="unbounded.*Pass subgoal_range=R"):
+        goal_scale(gym.make("HandReach-v3"))

@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import inspect
 import os
+import pprint
 import re
 import warnings
 from collections.abc import Callable, Mapping
@@ -142,6 +143,28 @@ def _with_default_config(init: Callable[..., None]) -> Callable[..., None]:
     return _marked(__init__)
 
 
+def _with_derived_block(read_hyperparameters: Callable[..., Any]) -> Callable[..., Any]:
+    """Wrap ``ExperimentManager.read_hyperparameters``: for an id that a hier_td3 preset file does not list, the zoo
+    reads the file's ``default`` block, from which sb3-hrl derives the id's block (the rule of ``method_kwargs``)."""
+
+    @functools.wraps(read_hyperparameters)
+    def wrapper(self: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+        hyperparams, saved = read_hyperparameters(self)
+        if self.algo != ALGO_NAME:
+            return hyperparams, saved
+        from sb3_hrl.presets import DERIVE_KEY, derived_block
+
+        if DERIVE_KEY not in hyperparams:
+            return hyperparams, saved
+        hyperparams = derived_block(self.env_name.gym_id, hyperparams)
+        saved = {key: hyperparams[key] for key in sorted(hyperparams)}
+        print(f"sb3-hrl: {self.env_name.gym_id} has no block in {self.config}; derived from its default block:")
+        pprint.pprint(saved)
+        return hyperparams, saved
+
+    return _marked(wrapper)
+
+
 def _with_evaluation_env_goal(create_envs: Callable[..., VecEnv]) -> Callable[..., VecEnv]:
     """Wrap ``ExperimentManager.create_envs``: on sb3-hrl tasks, the evaluation env (any algo) gets
     ``evaluate=True`` unless ``--eval-env-kwargs`` was given, while training envs keep sampling goals.
@@ -250,6 +273,8 @@ def patch_exp_manager(exp_manager: ModuleType) -> None:
     manager = exp_manager.ExperimentManager
     if not _is_patched(manager.__init__):
         manager.__init__ = _with_default_config(manager.__init__)
+    if not _is_patched(manager.read_hyperparameters):
+        manager.read_hyperparameters = _with_derived_block(manager.read_hyperparameters)
     if not _is_patched(manager.create_envs):
         manager.create_envs = _with_evaluation_env_goal(manager.create_envs)
     if not _is_patched(manager.create_callbacks):

@@ -77,12 +77,17 @@ def find_config(name: str, presets: Path | None = None) -> Config:
 
 
 def read_block(path: Path, env_id: str) -> dict[str, Any]:
-    """The entries of ``env_id`` in a zoo config file (YAML anchors and ``!!float`` resolved)."""
+    """The entries of ``env_id`` in a zoo config file (YAML anchors and ``!!float`` resolved); an id that a preset
+    file does not list gets the block the zoo plugin derives from the file's ``default`` block."""
+    from sb3_hrl.presets import DERIVE_KEY, derived_block
+
     with open(path) as file:
         blocks = yaml.safe_load(file) or {}
-    if env_id not in blocks:
-        raise KeyError(f"{path} has no entry for {env_id}; it covers {sorted(blocks)}.")
-    return dict(blocks[env_id])
+    if env_id in blocks:
+        return dict(blocks[env_id])
+    if DERIVE_KEY in (blocks.get("default") or {}):
+        return derived_block(env_id, blocks["default"])
+    raise KeyError(f"{path} has no entry for {env_id}; it covers {sorted(blocks)}.")
 
 
 def _evaluate(value: Any) -> Any:

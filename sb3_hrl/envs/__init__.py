@@ -3,9 +3,12 @@
 from sb3_hrl.envs.arms import GoalPushEnv, GoalReachEnv
 from sb3_hrl.envs.base import GoalTaskEnv
 from sb3_hrl.envs.fetch import GoalFetchEnv
+from sb3_hrl.envs.make import make_env
 from sb3_hrl.envs.mazes import GoalMazeEnv
 from sb3_hrl.envs.tasks import (
     ALL_TASKS,
+    STOCK_FAMILIES,
+    STOCK_IDS,
     STOCK_TASKS,
     TASKS,
     FetchSpec,
@@ -15,13 +18,17 @@ from sb3_hrl.envs.tasks import (
     PushSpec,
     ReachSpec,
     Rect,
+    StockFamily,
     StockSpec,
     Task,
+    find_task,
     register_tasks,
 )
 
 __all__ = [
     "ALL_TASKS",
+    "STOCK_FAMILIES",
+    "STOCK_IDS",
     "STOCK_TASKS",
     "TASKS",
     "FetchSpec",
@@ -36,7 +43,10 @@ __all__ = [
     "PushSpec",
     "ReachSpec",
     "Rect",
+    "StockFamily",
     "StockSpec",
     "Task",
+    "find_task",
+    "make_env",
     "register_tasks",
 ]

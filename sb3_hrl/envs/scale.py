@@ -20,11 +20,13 @@ Two families, as in the papers:
 - **Absolute subgoals** (the arms). The reference's arm values do not follow the goal box (Reacher3D's landmark
   shift of 3 exceeds its +-1 box; the same clip -15 under low-level reward scales 0.1 and 1.0), so no rule
   reproduces them: an env outside the table takes the Fetch values of the task table, and only the subgoal box is
-  derived: the env's bounded goal space, or for gymnasium-robotics' Fetch envs the region in which they sample
-  the object and the target, widened on every side by the gripper's reach in c steps (0.05 per step).
+  derived: for gymnasium-robotics' Fetch envs the region in which they draw the target (and the object), widened on
+  every side by the gripper's reach in c steps (0.05 per step); for an env with ``relative_subgoals=False``, its
+  bounded goal space, else the box ``subgoal_centre +- subgoal_range`` that the caller gives.
 
-An unbounded goal space that is neither a maze nor a Fetch env has no scale to read: the error names
-``subgoal_range``, the one argument that gives it.
+The family is the env's (relative on the mazes and on a bounded goal space, absolute on Fetch) unless the caller
+passes ``relative_subgoals``. An unbounded goal space with no scale of its own (gymnasium-robotics' hand envs, say)
+has none to read: the error names ``subgoal_range``, the one argument that gives it.
 """
 
 from __future__ import annotations
@@ -92,15 +94,23 @@ def _attribute(env: Any, name: str) -> Any:
 
 
 def fetch_box(env: Any, subgoal_freq: int) -> tuple[np.ndarray, np.ndarray] | None:
-    """The absolute subgoal box of a gymnasium-robotics Fetch env, or ``None`` if ``env`` is none."""
+    """
+    The absolute subgoal box of a gymnasium-robotics Fetch env, or ``None`` if ``env`` is none: the region in which it
+    draws its targets (and, with an object, the object), widened on every side by the gripper's reach in c steps.
+    """
     gripper = _attribute(env, "initial_gripper_xpos")
     target_range = _attribute(env, "target_range")
-    if gripper is None or target_range is None or not _attribute(env, "has_object"):
+    if gripper is None or target_range is None:
         return None
     reach = FETCH_STEP * subgoal_freq
+    gripper = np.asarray(gripper, dtype=np.float64)[:3]
+    if not _attribute(env, "has_object"):
+        # The target is the gripper's start plus U[-target_range, target_range] on each axis.
+        half = float(target_range) + reach
+        return gripper - half, gripper + half
     offset = np.broadcast_to(np.asarray(_attribute(env, "target_offset"), dtype=np.float64), (3,))
     half_xy = max(float(target_range), float(_attribute(env, "obj_range"))) + reach
-    centre = np.asarray(gripper, dtype=np.float64)[:3] + offset
+    centre = gripper + offset
     table = float(_attribute(env, "height_offset"))
     top = table + (FETCH_AIR_HEIGHT if _attribute(env, "target_in_the_air") else 0.0)
     low = np.array([centre[0] - half_xy, centre[1] - half_xy, table - reach])
@@ -108,36 +118,64 @@ def fetch_box(env: Any, subgoal_freq: int) -> tuple[np.ndarray, np.ndarray] | No
     return low, high
 
 
-def goal_scale(env: Any, subgoal_freq: int = 10, subgoal_range: float | None = None) -> GoalScale:
+def _goal_bounds(env: Any) -> tuple[np.ndarray, np.ndarray] | None:
+    """The corners of the env's ``achieved_goal`` space where it is bounded on every side."""
+    goal_space = env.observation_space["achieved_goal"]
+    if isinstance(goal_space, spaces.Box) and np.all(np.isfinite(goal_space.low) & np.isfinite(goal_space.high)):
+        return goal_space.low.astype(np.float64), goal_space.high.astype(np.float64)
+    return None
+
+
+def goal_scale(
+    env: Any, subgoal_freq: int = 10, subgoal_range: Any = None, relative: bool | None = None, subgoal_centre: Any = None
+) -> GoalScale:
     """
     Read the scale of ``env``'s goal space (see the module docstring for the rules).
 
     :param env: A goal env (gymnasium or SB3 VecEnv) with the Dict observation ``achieved_goal``.
     :param subgoal_freq: c, for the Fetch box's reach.
-    :param subgoal_range: The caller's subgoal range, if any: it sets L where the env has no scale of its own.
-    :raises UnknownScaleError: The goal space is unbounded and ``env`` is neither a maze nor a Fetch env, and no
-        ``subgoal_range`` was given.
+    :param subgoal_range: The caller's subgoal range, if any: it sets the scale where the env has none of its own.
+    :param relative: The caller's ``relative_subgoals``, if any; ``None`` takes the env's family (relative on the mazes
+        and bounded goal spaces, absolute on Fetch). Absolute subgoals on a bounded goal space use the space as box.
+    :param subgoal_centre: The caller's centre of an absolute box given by ``subgoal_range``.
+    :raises UnknownScaleError: The env has no scale of the family asked for and no ``subgoal_range`` was given.
     """
     maze = _attribute(env, "maze")
-    if maze is not None and hasattr(maze, "maze_size_scaling"):
-        return GoalScale(True, cell=float(maze.maze_size_scaling), source="maze_size_scaling")
     task = _attribute(env, "task")
-    if task is not None and hasattr(task, "maze_map"):
-        return GoalScale(True, cell=float(task.scale), source="maze scale")
+    if maze is not None and hasattr(maze, "maze_size_scaling"):
+        cell, source = float(maze.maze_size_scaling), "maze_size_scaling"
+    elif task is not None and hasattr(task, "maze_map"):
+        cell, source = float(task.scale), "maze scale"
+    else:
+        cell = None
     box = fetch_box(env, subgoal_freq)
-    if box is not None:
-        return GoalScale(False, low=box[0], high=box[1], source="Fetch sampling region")
-    goal_space = env.observation_space["achieved_goal"]
-    if isinstance(goal_space, spaces.Box) and np.all(np.isfinite(goal_space.low) & np.isfinite(goal_space.high)):
-        widest = float(np.max(goal_space.high - goal_space.low))
-        return GoalScale(True, cell=widest / CELLS_PER_GOAL_BOX, source="goal bounds")
-    if subgoal_range is not None:
-        widest_range = float(np.max(np.asarray(subgoal_range, dtype=np.float64)))
-        return GoalScale(True, cell=widest_range / CELL_MULTIPLES["subgoal_range"], source="subgoal_range")
+    box_source = "Fetch sampling region"
+    if box is None and cell is None:
+        box, box_source = _goal_bounds(env), "goal bounds"
+    if relative is None:
+        relative = box is None or box_source == "goal bounds"
+    if relative:
+        if cell is None and box is not None:
+            cell, source = float(np.max(box[1] - box[0])) / CELLS_PER_GOAL_BOX, box_source
+        if cell is None and subgoal_range is not None:
+            cell, source = float(np.max(np.asarray(subgoal_range, dtype=np.float64))) / CELL_MULTIPLES["subgoal_range"], "subgoal_range"
+        if cell is not None:
+            return GoalScale(True, cell=cell, source=source)
+    else:
+        if box is None and subgoal_range is not None:
+            dims = env.observation_space["achieved_goal"].shape
+            half = np.broadcast_to(np.asarray(subgoal_range, dtype=np.float64), dims)
+            centre = np.broadcast_to(np.asarray(0.0 if subgoal_centre is None else subgoal_centre, dtype=np.float64), dims)
+            box, box_source = (centre - half, centre + half), "subgoal_range"
+        if box is not None:
+            return GoalScale(False, low=box[0], high=box[1], source=box_source)
+    family = "relative subgoals" if relative else "absolute subgoals (relative_subgoals=False)"
     raise UnknownScaleError(
-        "The env's achieved_goal space is unbounded and it is neither a gymnasium-robotics maze nor a Fetch env, so "
-        "the method's scale-dependent settings cannot be derived: pass subgoal_range=R, the largest change of "
-        "achieved goal to ask for in c steps (the other lengths follow it: see sb3_hrl.envs.scale)."
+        f"No scale for {family} on this env: its achieved_goal space is unbounded, and sb3-hrl reads a scale only from "
+        "gymnasium-robotics' mazes (the cell) and Fetch envs (their sampling region), sb3-hrl's own tasks and bounded "
+        "goal spaces. Pass subgoal_range=R, the largest change of achieved goal to ask for in c steps (the other "
+        "lengths follow it: see sb3_hrl.envs.scale)"
+        + (", with subgoal_centre for the centre of the box." if not relative else ".")
     )
 
 

@@ -9,6 +9,7 @@ scripts; where the rebuilt task cannot match the original, the field's comment s
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
 from types import MappingProxyType
@@ -16,6 +17,7 @@ from typing import Any, ClassVar, Literal, NamedTuple
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec, load_env_creator
 
 Map = tuple[tuple[int, ...], ...]
 XY = tuple[float, float]
@@ -360,7 +362,8 @@ class Task:
 
     :param env: What the env is; a :class:`GoalSpec`'s class names the gymnasium entry point, a :class:`StockSpec`
         is registered by gymnasium-robotics.
-    :param max_episode_steps: Episode length, enforced by gymnasium's ``TimeLimit``.
+    :param max_episode_steps: Episode length, enforced by gymnasium's ``TimeLimit`` (``None``: a stock env made without
+        a registration, which has none).
     :param n_timesteps: Training steps of the GCMR paper (the zoo's ``n_timesteps``).
     :param hyperparams: ``HierarchicalTD3`` arguments of this task shared by the methods (for a :class:`StockSpec`,
         those the scale rules of :mod:`sb3_hrl.envs.scale` replace are derived from the env).
@@ -371,7 +374,7 @@ class Task:
     """
 
     env: GoalSpec | StockSpec
-    max_episode_steps: int
+    max_episode_steps: int | None
     n_timesteps: int
     hyperparams: Hyperparams = Hyperparams()
     time_feature: bool = True
@@ -631,41 +634,185 @@ TASKS: dict[str, Task] = {
 }
 
 
-# gymnasium-robotics' own goal envs, as registered (see StockSpec for the evaluation protocol). Their
-# scale-dependent settings are derived from the env (sb3_hrl.envs.scale); what is set here is what the scale does
-# not decide: the point acts in +-1 like PointMazeU-v0's, the ant like our ant (low sigma 1/30 of its +-1 torques),
-# and the Fetch envs take the reference's Fetch settings. Episode lengths are the registered ones.
+# gymnasium-robotics' own goal envs, as registered (see StockSpec for the evaluation protocol), by kind. What is set
+# here is what the scale of the goal space does not decide (sb3_hrl.envs.scale derives the rest from each env): the
+# point acts in +-1 like PointMazeU-v0's, the ant like our ant (low sigma 1/30 of its +-1 torques), and the Fetch envs
+# take the reference's Fetch settings. The reference preset's raw-unit target noise and probes are the U maze's
+# (normalised by the subgoal range, which follows the cell on every maze, so the same share of it).
 STOCK_MAZE = StockSpec(family="maze", success_radius=0.45)
 STOCK_FETCH = StockSpec(family="fetch", success_radius=0.05)
-STOCK_POINT = Hyperparams(adjacency_factor=0.7, rollout_planning_coef=5e-5)
-STOCK_FETCH_PUSH = Task(
+STOCK_POINT = Task(
+    env=STOCK_MAZE,
+    max_episode_steps=None,
+    n_timesteps=500_000,
+    hyperparams=Hyperparams(adjacency_factor=0.7, rollout_planning_coef=5e-5),
+    method_overrides=_overrides(aclg_gcmr_reference=MAZE_REFERENCE_UNITS),
+)
+STOCK_ANT = Task(
+    env=STOCK_MAZE,
+    max_episode_steps=None,
+    n_timesteps=700_000,
+    hyperparams=ANT,
+    method_overrides=_overrides(aclg_gcmr_reference=ANT_REFERENCE_UNITS),
+)
+STOCK_FETCH_TASK = Task(
     env=STOCK_FETCH,
-    max_episode_steps=50,
+    max_episode_steps=None,
     n_timesteps=500_000,
     hyperparams=replace(FETCH, subgoal_range=None),
     time_feature=False,
     method_overrides=_overrides(higl=dict(HIGL_ARM)),
 )
-STOCK_TASKS: dict[str, Task] = {
-    "PointMaze_UMaze-v3": Task(env=STOCK_MAZE, max_episode_steps=300, n_timesteps=500_000, hyperparams=STOCK_POINT),
-    "PointMaze_Medium-v3": Task(env=STOCK_MAZE, max_episode_steps=600, n_timesteps=500_000, hyperparams=STOCK_POINT),
-    "PointMaze_Large-v3": Task(env=STOCK_MAZE, max_episode_steps=800, n_timesteps=1_000_000, hyperparams=STOCK_POINT),
-    "AntMaze_UMaze-v5": Task(env=STOCK_MAZE, max_episode_steps=700, n_timesteps=700_000, hyperparams=ANT),
-    "AntMaze_Medium-v5": Task(env=STOCK_MAZE, max_episode_steps=1000, n_timesteps=1_000_000, hyperparams=ANT),
-    "AntMaze_Large-v5": Task(env=STOCK_MAZE, max_episode_steps=1000, n_timesteps=1_200_000, hyperparams=ANT),
-    "FetchPush-v4": STOCK_FETCH_PUSH,
-    "FetchPickAndPlace-v4": replace(STOCK_FETCH_PUSH, n_timesteps=1_000_000),
-}
-# Every task with settings: ours (registered by register_tasks) and gymnasium-robotics' (registered on import).
-ALL_TASKS: dict[str, Task] = {**TASKS, **STOCK_TASKS}
+
+
+@dataclass(frozen=True)
+class StockFamily:
+    """
+    One kind of gymnasium-robotics goal env, known by its env classes, and the task that every env of the kind runs.
+
+    Every registered variant of a kind (Open, Dense, Diverse_G, Diverse_GR, older versions), a prefixed id and an env
+    made without a spec are the same kind, so they share its settings; those that follow the size of the goal space
+    are derived from each env (:mod:`sb3_hrl.envs.scale`).
+
+    :param name: How pages and messages call the kind.
+    :param classes: ``module:QualName`` of its env classes: an env is of the kind when one of them is its class or a
+        base of it (a registered id: its entry point).
+    :param task: Its settings; ``max_episode_steps`` comes from each env's registration.
+    :param budgets: The zoo's ``n_timesteps`` of larger mazes: ``(free cells, n_timesteps)`` pairs in increasing order;
+        a maze with more free cells than a pair's takes its budget (``task.n_timesteps`` below the first).
+    """
+
+    name: str
+    classes: tuple[str, ...]
+    task: Task
+    budgets: tuple[tuple[int, int], ...] = ()
+
+    def task_for(self, max_episode_steps: int | None, maze_map: Any = None) -> Task:
+        """The family's task for one env: its registered time limit and, on a maze, the budget of its map's size."""
+        n_timesteps = self.task.n_timesteps
+        free_cells = 0 if maze_map is None else int(np.sum(np.asarray(maze_map, dtype=object) != WALL))
+        for cells, budget in self.budgets:
+            if free_cells > cells:
+                n_timesteps = budget
+        return replace(self.task, max_episode_steps=max_episode_steps, n_timesteps=n_timesteps)
+
+
+_MAZE = "gymnasium_robotics.envs.maze"
+_FETCH = "gymnasium_robotics.envs.fetch"
+# Free cells of gymnasium-robotics' maps: U 7, Open 15, Medium 26, Large 46.
+STOCK_FAMILIES: tuple[StockFamily, ...] = (
+    StockFamily("point maze", (f"{_MAZE}.point_maze:PointMazeEnv",), STOCK_POINT, budgets=((26, 1_000_000),)),
+    StockFamily(
+        "ant maze",
+        tuple(f"{_MAZE}.ant_maze_v{version}:AntMazeEnv" for version in (3, 4, 5)),
+        STOCK_ANT,
+        budgets=((15, 1_000_000), (26, 1_200_000)),
+    ),
+    StockFamily(
+        "Fetch without an object",
+        (f"{_FETCH}.reach:MujocoFetchReachEnv", f"{_FETCH}.reach:MujocoPyFetchReachEnv"),
+        replace(STOCK_FETCH_TASK, n_timesteps=100_000),
+    ),
+    StockFamily(
+        "Fetch with an object on the table",
+        tuple(f"{_FETCH}.{name}" for name in ("push:MujocoFetchPushEnv", "push:MujocoPyFetchPushEnv",
+                                              "slide:MujocoFetchSlideEnv", "slide:MujocoPyFetchSlideEnv")),
+        STOCK_FETCH_TASK,
+    ),  # fmt: skip
+    StockFamily(
+        "Fetch pick and place",
+        (f"{_FETCH}.pick_and_place:MujocoFetchPickAndPlaceEnv", f"{_FETCH}.pick_and_place:MujocoPyFetchPickAndPlaceEnv"),
+        replace(STOCK_FETCH_TASK, n_timesteps=1_000_000),
+    ),
+)
+# The stock ids that the preset files list (every other id of the families gets the same block derived on demand).
+STOCK_IDS = (
+    "PointMaze_UMaze-v3",
+    "PointMaze_Medium-v3",
+    "PointMaze_Large-v3",
+    "AntMaze_UMaze-v5",
+    "AntMaze_Medium-v5",
+    "AntMaze_Large-v5",
+    "FetchReach-v4",
+    "FetchPush-v4",
+    "FetchPickAndPlace-v4",
+)
+
+
+def registered_spec(env_id: str) -> EnvSpec:
+    """The registration of ``env_id``, with gymnasium's ``"module:Name-v0"`` form (the module is imported first)."""
+    module, _, name = env_id.rpartition(":")
+    if module:
+        importlib.import_module(module)
+    return gym.spec(name)
+
+
+def _class_paths(cls: type) -> set[str]:
+    return {f"{base.__module__}:{base.__qualname__}" for base in cls.__mro__}
+
+
+def stock_family(env_class: type | str) -> StockFamily | None:
+    """The kind of gymnasium-robotics env that a class (or an entry point ``"module:Name"``) is, if any."""
+    paths = {env_class} if isinstance(env_class, str) else _class_paths(env_class)
+    return next((family for family in STOCK_FAMILIES if paths & set(family.classes)), None)
+
+
+def _task_of_spec(spec: EnvSpec) -> Task | None:
+    if spec.id in TASKS:
+        return TASKS[spec.id]
+    entry_point = spec.entry_point
+    family = stock_family(entry_point) if isinstance(entry_point, str) else None
+    if family is None:
+        # A class registered under another name (a subclass of one of the kinds, say).
+        creator = load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
+        family = stock_family(creator) if isinstance(creator, type) else None
+    if family is None:
+        return None
+    return family.task_for(spec.max_episode_steps, spec.kwargs.get("maze_map"))
+
+
+def find_task(env: Any) -> Task | None:
+    """
+    The task of the table that ``env`` is, or ``None`` for any other env.
+
+    sb3-hrl's tasks are known by their registration (or, made without one, by the task they build), gymnasium-robotics'
+    envs by their class (:data:`STOCK_FAMILIES`), so every registered variant and prefixed id of a kind is found.
+
+    :param env: An id (``"module:Name-v0"`` too), a gymnasium env or an SB3 VecEnv.
+    """
+    from stable_baselines3.common.vec_env import VecEnv
+
+    if isinstance(env, str):
+        return _task_of_spec(registered_spec(env))
+    spec = env.get_attr("spec", indices=[0])[0] if isinstance(env, VecEnv) else env.spec
+    task = None if spec is None else _task_of_spec(spec)
+    if task is not None:
+        return task
+    unwrapped = env.get_attr("unwrapped", indices=[0])[0] if isinstance(env, VecEnv) else env.unwrapped
+    task_id = getattr(unwrapped, "task_id", None)
+    if task_id in TASKS and getattr(unwrapped, "task", None) is TASKS[task_id].env:
+        return TASKS[task_id]
+    family = stock_family(type(unwrapped))
+    if family is None:
+        return None
+    maze = getattr(unwrapped, "maze", None)
+    return family.task_for(None if spec is None else spec.max_episode_steps, getattr(maze, "maze_map", None))
+
+
+# The listed stock ids' tasks, read from their registrations.
+STOCK_TASKS: dict[str, Task] = {}
+# Every listed task: ours (registered by register_tasks) and gymnasium-robotics' (registered on import).
+ALL_TASKS: dict[str, Task] = dict(TASKS)
 
 
 def register_tasks() -> None:
-    """Register every task of ``TASKS`` with gymnasium, and gymnasium-robotics' envs (``STOCK_TASKS``); registered ids
-    are kept, so it is safe on every import."""
+    """Register every task of ``TASKS`` with gymnasium, and gymnasium-robotics' envs (and read the listed ones'
+    ``STOCK_TASKS``); registered ids are kept, so it is safe on every import."""
     import gymnasium_robotics
 
     gym.register_envs(gymnasium_robotics)
+    for env_id in STOCK_IDS:
+        STOCK_TASKS[env_id] = ALL_TASKS[env_id] = _task_of_spec(gym.spec(env_id))
     for env_id, task in TASKS.items():
         if env_id in gym.registry:
             continue

@@ -29,8 +29,9 @@ from sb3_hrl.adjacency import AdjacencyMemory, AdjacencyNetwork, fit_adjacency
 from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, SegmentRecorder, StepBatch
 from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
 from sb3_hrl.dynamics import DynamicsEnsemble
+from sb3_hrl.envs.make import make_env
 from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_INTEGER_KWARGS, DYNAMICS_MODEL_KWARGS, DYNAMICS_TARGETS
-from sb3_hrl.goals import SubgoalScheme
+from sb3_hrl.goals import SubgoalScheme, check_goal_env_spaces
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
 from sb3_hrl.hier_td3.policies import HierarchicalPolicy, LevelNetworks
 from sb3_hrl.hier_td3.save_util import (
@@ -48,33 +49,8 @@ from sb3_hrl.version import __version__
 
 SelfHierarchicalTD3 = TypeVar("SelfHierarchicalTD3", bound="HierarchicalTD3")
 
-GOAL_KEYS = ("observation", "achieved_goal", "desired_goal")
 CRITIC_LOSSES = {"mse": F.mse_loss, "huber": F.smooth_l1_loss}
 TARGET_UPDATES = ("actor", "critic")
-
-
-def check_goal_env_spaces(observation_space: spaces.Space, action_space: spaces.Space) -> None:
-    """Raise a ValueError that names what is expected unless the env is a goal-conditioned Dict env."""
-    expected = (
-        "HierarchicalTD3 needs a goal-conditioned env whose observation space is a gymnasium Dict with Box "
-        "entries 'observation', 'achieved_goal' and 'desired_goal' (the gymnasium-robotics GoalEnv layout)"
-    )
-    if not isinstance(observation_space, spaces.Dict):
-        raise ValueError(f"{expected}; got observation space {observation_space}.")
-    missing = [key for key in GOAL_KEYS if key not in observation_space.spaces]
-    if missing:
-        raise ValueError(f"{expected}; the Dict lacks {missing} (keys: {list(observation_space.spaces)}).")
-    for key in GOAL_KEYS:
-        space = observation_space[key]
-        if not isinstance(space, spaces.Box) or len(space.shape) != 1:
-            raise ValueError(f"{expected}; '{key}' must be a 1-D Box, got {space}.")
-    if observation_space["achieved_goal"].shape != observation_space["desired_goal"].shape:
-        raise ValueError(
-            f"{expected}; 'achieved_goal' {observation_space['achieved_goal'].shape} and 'desired_goal' "
-            f"{observation_space['desired_goal'].shape} must have the same shape."
-        )
-    if not isinstance(action_space, spaces.Box):
-        raise ValueError(f"HierarchicalTD3 needs a Box action space, got {action_space}.")
 
 
 class HierarchicalTD3(TD3):
@@ -92,7 +68,8 @@ class HierarchicalTD3(TD3):
     smoothing noise is in SB3's normalised [-1, 1] units.
 
     :param policy: ``"MultiInputPolicy"`` or a ``HierarchicalPolicy`` subclass.
-    :param env: A goal-conditioned env (Dict observation with observation/achieved_goal/desired_goal) or its id.
+    :param env: A goal-conditioned env (Dict observation with observation/achieved_goal/desired_goal) or its id, which
+        is built as the zoo builds it (``sb3_hrl.make_env``: the registered env with its task's wrappers).
     :param method: A method of the lineage (``"hiro"``, ``"hrac"``, ``"higl"``, ``"aclg"``, ``"gcmr"``, ``"aclg_gcmr"``
         or ``"aclg_gcmr_reference"``): its settings on ``env`` (see ``sb3_hrl.method_kwargs``) replace the defaults
         below, and the arguments given explicitly replace those. ``None``: the defaults below (HIRO's core).
@@ -306,6 +283,8 @@ class HierarchicalTD3(TD3):
         device: th.device | str = "auto",
         _init_setup_model: bool = True,
     ) -> None:
+        if isinstance(env, str):
+            env = make_env(env, seed=seed)  # with its task's wrappers, as the zoo builds it
         super().__init__(
             policy,
             env,
