@@ -12,11 +12,14 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from goal_envs import PlaneGoalEnv
 from sb3_hrl import METHODS, HierarchicalTD3, method_kwargs
-from sb3_hrl.envs import ALL_TASKS, STOCK_TASKS
+from sb3_hrl.envs import ALL_TASKS, STOCK_TASKS, TASKS
+from sb3_hrl.envs.scale import fetch_box
+from sb3_hrl.envs.tasks import FETCH
 from sb3_hrl.envs.wrappers import SuccessInfoWrapper
+from sb3_hrl.presets import DERIVE_KEY, derived_block
 
 HYPERPARAMS = Path(__file__).resolve().parents[1] / "hyperparams"
-STOCK_ENVS = ("PointMaze_UMaze-v3", "FetchPush-v4")
+STOCK_ENVS = ("PointMaze_UMaze-v3", "FetchPush-v4", "FetchReach-v4")
 # What marks each method as itself once built.
 MARKERS = {
     "hiro": dict(correction="hiro", adjacency_coef=0.0, landmark_loss=None, gradient_penalty_coef=0.0),
@@ -139,3 +142,104 @@ def test_stock_tasks_match_the_registry_and_report_is_success() -> None:
     env.unwrapped.point_env.set_state(np.r_[observation["desired_goal"], 0.0, 0.0][:2].copy(), np.zeros(2))
     _, _, _, _, info = env.step(np.zeros(2))
     assert info["is_success"] is True and info["success"] is True
+
+
+# Each registered id's listed sibling, by the id's name: the test's own map, so that it checks the rule rather than
+# repeating it. The box of a Fetch env is its own (checked against its sampling region below).
+SIBLINGS = {
+    "PointMaze_": "PointMaze_UMaze-v3",
+    "AntMaze_": "AntMaze_UMaze-v5",
+    "FetchReach": "FetchReach-v4",
+    "FetchPush": "FetchPush-v4",
+    "FetchSlide": "FetchPush-v4",
+    "FetchPickAndPlace": "FetchPickAndPlace-v4",
+}
+BOX = ("subgoal_range", "subgoal_centre")
+# gymnasium-robotics' ids (sb3-hrl's FetchPushGoal-v0 and FetchPickAndPlaceGoal-v0 are tasks of their own).
+REGISTERED = sorted(env_id for env_id in gym.registry if env_id.startswith(tuple(SIBLINGS)) and env_id not in TASKS)
+
+
+def zoo_kwargs(env_id: str, method: str) -> dict:
+    """The constructor arguments of the block the zoo derives for an id (the zoo keys dropped)."""
+    block = derived_block(env_id, {DERIVE_KEY: method})
+    kwargs = {key: value for key, value in block.items() if key not in ("n_timesteps", "policy", "env_wrapper")}
+    kwargs["policy_kwargs"] = eval(kwargs["policy_kwargs"])
+    return kwargs
+
+
+def test_the_walk_covers_every_kind() -> None:
+    for prefix in SIBLINGS:
+        assert sum(env_id.startswith(prefix) for env_id in REGISTERED) >= 2, prefix
+    assert len(REGISTERED) >= 90 and "AntMaze_Medium_Diverse_GRDense-v4" in REGISTERED
+
+
+@pytest.mark.parametrize("env_id", REGISTERED)
+def test_every_registered_variant_gets_its_siblings_values(env_id: str) -> None:
+    """Open, Dense, Diverse_G/GR, older versions: the listed sibling's values from Python and the zoo alike; the
+    versions that need mujoco-py fail with gymnasium's error that names it."""
+    sibling = next(value for prefix, value in SIBLINGS.items() if env_id.startswith(prefix))
+    if gym.spec(env_id).entry_point.split(":")[-1].startswith("MujocoPy"):
+        with pytest.raises(gym.error.DependencyNotInstalled, match="mujoco_py"):
+            method_kwargs("aclg_gcmr", env_id)
+        return
+    values, expected = method_kwargs("aclg_gcmr", env_id), method_kwargs("aclg_gcmr", sibling)
+    assert {k: v for k, v in values.items() if k not in BOX} == {k: v for k, v in expected.items() if k not in BOX}
+    if env_id.startswith("Fetch"):
+        env = gym.make(env_id)
+        low, high = fetch_box(env, values["subgoal_freq"])
+        assert values["subgoal_centre"] == pytest.approx((high + low) / 2, abs=1e-4)
+        assert values["subgoal_range"] == pytest.approx((high - low) / 2, abs=1e-4)
+        env.close()
+    else:
+        assert values["subgoal_range"] == expected["subgoal_range"]
+    assert zoo_kwargs(env_id, "aclg_gcmr") == values
+
+
+def test_prefixed_ids_and_envs_without_a_spec_get_the_values_of_their_id() -> None:
+    assert method_kwargs("aclg", "sb3_hrl:AntMazeU-v0") == method_kwargs("aclg", "AntMazeU-v0")
+    assert method_kwargs("aclg", "sb3_hrl:PointMazeU-v0")["adjacency_factor"] == 0.7
+    for env_id in ("AntMazeU-v0", "PointMaze_Open-v3", "FetchReach-v4"):
+        bare = gym.make(env_id).unwrapped
+        bare.spec = None
+        assert method_kwargs("aclg_gcmr", bare) == method_kwargs("aclg_gcmr", env_id), env_id
+
+
+def test_fetch_reach_gets_the_fetch_values_and_the_box_of_its_targets() -> None:
+    values = method_kwargs("aclg_gcmr", "FetchReach-v4")
+    assert (values["relative_subgoals"], values["subgoal_freq"], values["low_noise_sigma"]) == (False, 5, FETCH.low_noise_sigma)
+    # Targets are the gripper's start +- 0.15 on each axis, widened by 5 steps of 0.05.
+    assert values["subgoal_range"] == pytest.approx([0.4, 0.4, 0.4])
+    env = gym.make("FetchReach-v4")
+    for seed in range(20):
+        goal = env.reset(seed=seed)[0]["desired_goal"]
+        assert np.all(np.abs(goal - values["subgoal_centre"]) <= values["subgoal_range"])
+    # Relative subgoals, as a caller may ask for: no longer c = 10 and the maze values, but the Fetch family's.
+    relative = method_kwargs("hiro", "FetchReach-v4", relative_subgoals=True)
+    assert relative["subgoal_freq"] == 5 and relative["subgoal_range"] == pytest.approx(2.5 * 0.8 / 3)
+
+
+def test_a_bounded_goal_box_with_absolute_subgoals_takes_the_absolute_family() -> None:
+    values = method_kwargs("aclg", PlaneGoalEnv(), relative_subgoals=False)
+    assert values["subgoal_range"] == [5.0, 5.0] and values["subgoal_centre"] == [0.0, 0.0]  # the goal space itself
+    assert (values["subgoal_freq"], values["high_noise_sigma"], values["adjacency_margins"]) == (
+        FETCH.subgoal_freq, FETCH.high_noise_sigma, list(FETCH.adjacency_margins)
+    )
+    model = HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), "hiro", relative_subgoals=False, buffer_size=10, high_buffer_size=10)
+    assert not model.subgoal_scheme.relative and np.array_equal(model.subgoal_scheme.high, [5.0, 5.0])
+
+
+@pytest.mark.parametrize("env_id", ["Pendulum-v1", "AdroitHandDoor-v1"])
+def test_a_non_goal_env_gets_the_same_named_error_with_and_without_a_method(env_id: str) -> None:
+    with pytest.raises(ValueError, match="needs a goal-conditioned env") as without:
+        HierarchicalTD3("MultiInputPolicy", gym.make(env_id))
+    with pytest.raises(ValueError, match="needs a goal-conditioned env") as with_method:
+        HierarchicalTD3("MultiInputPolicy", gym.make(env_id), "aclg")
+    assert str(with_method.value) == str(without.value)
+
+
+@pytest.mark.parametrize("env_id", ["HandReach-v3", "HandManipulateBlock-v1"])
+def test_the_hand_envs_ask_for_the_subgoal_range(env_id: str) -> None:
+    with pytest.raises(ValueError, match="unbounded.*Pass subgoal_range=R"):
+        method_kwargs("hiro", env_id)
+    values = method_kwargs("hiro", env_id, subgoal_range=0.1)  # L = 0.1 / 2.5: the other lengths follow it
+    assert values["relative_subgoals"] and values["high_noise_sigma"] == pytest.approx(0.25 * 0.1 / 2.5)

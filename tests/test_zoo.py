@@ -248,10 +248,35 @@ def test_train_then_enjoy(tmp_path: Path) -> None:
     assert "Episode Reward" in enjoy  # 600 steps cover at least one 500-step episode
 
 
-def test_a_stock_gymnasium_robotics_env_trains_then_enjoys(tmp_path: Path) -> None:
-    """``--env PointMaze_UMaze-v3`` as written: the shipped block (scale settings derived from the maze), the
+def test_an_unlisted_id_reads_the_block_derived_from_the_default_block(tmp_path: Path) -> None:
+    """An id that no preset file lists gets the block that ``method_kwargs`` gives it, with ``--hyperparams`` on top."""
+    result = run_json(
+        tmp_path,
+        f"""
+        import argparse, json
+        from rl_zoo3.exp_manager import ExperimentManager
+        from sb3_hrl.presets import block
+
+        def read(env_id, **kwargs):
+            config = "{Path(__file__).resolve().parents[1] / "hyperparams" / "aclg.yml"}"
+            manager = ExperimentManager(argparse.Namespace(), "hier_td3", env_id, "logs", config=config, **kwargs)
+            return manager.read_hyperparameters()[0]
+
+        derived = read("AntMaze_Open_Diverse_GR-v4", hyperparams={{"landmark_coef": 3.0}})
+        print(json.dumps({{
+            "derived": derived == {{**block("AntMaze_Open_Diverse_GR-v4", "aclg"), "landmark_coef": 3.0}},
+            "noise": derived["low_noise_sigma"],
+            "listed": read("AntMaze_UMaze-v5") == block("AntMaze_UMaze-v5", "aclg"),
+        }}))
+        """,
+    )
+    assert result == {"derived": True, "noise": 0.033, "listed": True}
+
+
+def test_an_unlisted_stock_env_trains_then_enjoys(tmp_path: Path) -> None:
+    """``--env PointMaze_Open-v3`` as written: the block derived from the preset (scale settings from the maze), the
     env's own random goals in evaluation, and ``is_success`` from the maze's ``success`` in the evaluations."""
-    logs, stock = tmp_path / "logs", ("--algo", "hier_td3", "--env", "PointMaze_UMaze-v3", "--num-threads", "1")
+    logs, stock = tmp_path / "logs", ("--algo", "hier_td3", "--env", "PointMaze_Open-v3", "--num-threads", "1")
     small = ["learning_starts:100", "batch_size:32", "high_batch_size:16", "policy_kwargs:'dict(net_arch=[32])'"]
     train = run_python(
         tmp_path,
@@ -260,7 +285,8 @@ def test_a_stock_gymnasium_robotics_env_trains_then_enjoys(tmp_path: Path) -> No
         timeout=900, with_stderr=True,
     )  # fmt: skip
     assert "evaluation env uses the fixed evaluation goal" not in train
-    run_dir = logs / "hier_td3" / "PointMaze_UMaze-v3_1"
+    assert "PointMaze_Open-v3 has no block" in train
+    run_dir = logs / "hier_td3" / "PointMaze_Open-v3_1"
     evaluations = np.load(run_dir / "evaluations.npz")
     assert evaluations["successes"].shape == (1, 1)  # the zoo found is_success in the episode's last info
     enjoy = run_python(tmp_path, "-m", "rl_zoo3.enjoy", *stock, "-f", str(logs), "--no-render", "-n", "400", timeout=600)

@@ -55,7 +55,7 @@ FetchPickAndPlaceGoal-v0:
   env_wrapper: null
   learning_starts: 200
 
-# gymnasium-robotics' own goal envs as registered (sb3_hrl/envs/tasks.py STOCK_TASKS): the mazes report success as
+# gymnasium-robotics' own goal envs as registered (sb3_hrl/envs/tasks.py STOCK_FAMILIES): the mazes report success as
 # info['success'], which SuccessInfoWrapper copies to the 'is_success' that the zoo's evaluation reads.
 PointMaze_UMaze-v3: &td3-her-stock-maze
   <<: *td3-her
@@ -96,5 +96,11 @@ FetchPush-v4:
 FetchPickAndPlace-v4:
   <<: *td3-her
   n_timesteps: !!float 1e6
+  env_wrapper: null
+  learning_starts: 100
+
+FetchReach-v4:
+  <<: *td3-her
+  n_timesteps: !!float 1e5
   env_wrapper: null
   learning_starts: 100

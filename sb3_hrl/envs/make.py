@@ -9,10 +9,11 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from sb3_hrl.envs.tasks import StockSpec, Task, find_task
+from sb3_hrl.envs.tasks import StockSpec, Task, find_task, registered_spec
 
 TIME_FEATURE_WRAPPER = "sb3_hrl.envs.wrappers.TimeFeatureWrapper"
 SUCCESS_INFO_WRAPPER = "sb3_hrl.envs.wrappers.SuccessInfoWrapper"
@@ -49,8 +50,14 @@ def make_env(env_id: str, n_envs: int = 1, seed: int | None = None, *, env_kwarg
     """
     from rl_zoo3.utils import get_wrapper_class
 
+    spec = registered_spec(env_id)
     wrappers = env_wrappers(find_task(env_id))
     wrapper_class = get_wrapper_class({"env_wrapper": list(wrappers)}) if wrappers else None
+
+    def make(**kwargs: Any) -> gym.Env:
+        # The zoo makes the env from its spec (no render mode, unlike make_vec_env with an id).
+        return spec.make(**kwargs)
+
     return make_vec_env(
-        env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, wrapper_class=wrapper_class, vec_env_cls=DummyVecEnv
+        make, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, wrapper_class=wrapper_class, vec_env_cls=DummyVecEnv
     )
