@@ -13,6 +13,7 @@ from stable_baselines3.common.logger import KVWriter, Logger
 from goal_envs import PlaneGoalEnv
 import sb3_hrl
 from sb3_hrl import DynamicsTrainingCallback, HierarchicalTD3, gcmr
+from sb3_hrl.hier_td3.save_util import DYNAMICS_DEFAULTS_BEFORE_0_2
 
 GCMR = dict(
     policy_kwargs=dict(net_arch=[16, 16]),
@@ -124,7 +125,9 @@ def test_a_zip_saved_before_target_scaling_loads_as_it_ran_and_trains_on() -> No
     assert "target_std" not in saved
     with pytest.warns(UserWarning, match="saved before sb3-hrl 0.2.0") as caught:
         loaded = HierarchicalTD3.load(path, env=PlaneGoalEnv())
-    assert "dynamics_kwargs={'hidden_size': 16, 'max_epochs': 3, 'batch_size': 64, 'nll_beta': 0.0, 'max_logvar': 0.5" in str(caught[0].message)
+    message = str(caught[0].message)
+    assert "dynamics_kwargs={'hidden_size': 16, 'max_epochs': 3, 'batch_size': 64, 'nll_beta': 0.0, 'max_logvar': 0.5" in message
+    assert "'normalize_targets': False, 'stop_metric': 'mse', 'eval_every': 5, 'patience': 4, 'max_updates': None}" in message
     state = loaded.dynamics.state_dict()
     for key, value in saved.items():
         assert th.equal(state[key], value), key
@@ -137,18 +140,20 @@ def test_a_zip_saved_before_target_scaling_loads_as_it_ran_and_trains_on() -> No
 @pytest.mark.filterwarnings("ignore:.*lies after the end")
 def test_a_zip_saved_before_0_2_keeps_its_dynamics_settings_when_load_is_given_them(tmp_path) -> None:
     path = Path(__file__).parent / "data" / "gcmr_v0.1.0.zip"
-    previous = {**GCMR["dynamics_kwargs"], "nll_beta": 0.0, "max_logvar": 0.5, "weight_decay": 5e-5}
+    previous = {**GCMR["dynamics_kwargs"], **DYNAMICS_DEFAULTS_BEFORE_0_2}
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         loaded = HierarchicalTD3.load(path, env=PlaneGoalEnv(), dynamics_kwargs=previous)
-    assert (loaded.dynamics.nll_beta, loaded.dynamics.max_logvar, loaded.dynamics.weight_decay) == (0.0, 0.5, 5e-5)
+    dynamics = loaded.dynamics
+    assert (dynamics.nll_beta, dynamics.max_logvar, dynamics.weight_decay, dynamics.stop_metric) == (0.0, 0.5, 0.0, "mse")
+    assert (dynamics.normalize_targets, dynamics.eval_every, dynamics.patience, dynamics.max_updates) == (False, 5, 4, None)
     loaded.save(tmp_path / "resaved.zip")
     with warnings.catch_warnings():
         warnings.simplefilter("error", UserWarning)
         again = HierarchicalTD3.load(tmp_path / "resaved.zip", env=PlaneGoalEnv())
     assert again.sb3_hrl_version == sb3_hrl.__version__ and again.dynamics.max_logvar == 0.5
     partial = {key: value for key, value in previous.items() if key != "max_logvar"}
-    with pytest.warns(UserWarning, match=r"dynamics_kwargs=\{.*'max_logvar': 0.5\}"):
+    with pytest.warns(UserWarning, match=r"dynamics_kwargs=\{.*'max_updates': None, 'max_logvar': 0.5\}"):
         HierarchicalTD3.load(path, env=PlaneGoalEnv(), dynamics_kwargs=partial)
 
 

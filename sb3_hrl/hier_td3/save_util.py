@@ -26,9 +26,20 @@ POLICY_STATE_DICTS = (
     "policy.low.critic_optimizer",
 )
 """The state dicts every model saves: both levels' networks and their four optimizers."""
-DYNAMICS_DEFAULTS_BEFORE_0_2 = {"nll_beta": 0.0, "max_logvar": MAX_LOGVAR, "weight_decay": 5e-5}
-"""The dynamics model's settings whose defaults changed in 0.2.0, with the values a zip saved before trained with
-(the weight decay was 0 before the model scaled its targets)."""
+DYNAMICS_DEFAULTS_BEFORE_0_2 = {
+    "nll_beta": 0.0,
+    "max_logvar": MAX_LOGVAR,
+    "weight_decay": 0.0,
+    "normalize_targets": False,
+    "stop_metric": "mse",
+    "eval_every": 5,
+    "patience": 4,
+    "max_updates": None,
+}
+"""Every dynamics-model setting whose default changed in 0.2.0, with the value a zip saved before trained with: plain
+NLL with the log-variance cap 0.5, no weight decay, raw targets, early stopping on the held-out MSE checked every 5th
+epoch with patience 4, no bound on a round's Adam steps. (0.1's stop kept the last weights; 0.2.0 rolls each member
+back to its best check, which no setting turns off.)"""
 FEATURE_SWITCHES = ("correction", "adjacency_coef", "landmark_loss", "gradient_penalty_coef", "rollout_planning_coef")
 """The arguments that decide which auxiliary networks a model has."""
 
