@@ -13,6 +13,11 @@ Parsed from ``README.md``, ``docs/*.md`` and ``docs/methods/*.md``, and checked 
   included) is an option of that command's parser;
 - **stated defaults**: a ``name=value`` in inline code followed by "(default" or ", default" is the default of that
   ``HierarchicalTD3`` argument (for ``dynamics_kwargs={...}``, of each key given);
+- **per-task values**: the per-task tables of ``docs/usage.md`` (ACLG and GCMR) and ``docs/methods/higl.md`` (HIGL)
+  state, for every id of a row, the values of that id's zoo block (``sb3_hrl.presets.block``, which is what
+  ``method_kwargs`` returns): landmark counts, shifts, c, noise, the GCMR coefficients, the steps;
+- **the repository root**: a page whose shell commands use a path of the repository (``hyperparams/``,
+  ``benchmarks/``, ``docs/``, ``tests/``) says that they run from the repository root;
 - **cross-references**: every Markdown link to a page (``[text](page.md#anchor)``, ``[text](#anchor)``) names a page
   that exists and, with an anchor, a heading on it; and a section named in prose after "see" or "under" (a
   capitalised phrase, not a link: "see Design choices") is the title of a heading on some page.
@@ -34,6 +39,7 @@ import pytest
 from sb3_hrl import DynamicsEnsemble, HierarchicalTD3
 from sb3_hrl.envs.tasks import ALL_TASKS
 from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_MODEL_KWARGS
+from sb3_hrl.presets import block
 
 ROOT = Path(__file__).resolve().parent.parent
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs" / "methods").glob("*.md"))]
@@ -50,6 +56,9 @@ FLAG = re.compile(r"(?<![\w-])(--[a-z][a-z0-9-]*)")
 LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)")
 HEADING = re.compile(r"^(#{1,6})\s+(.+?)\s*$", re.M)
 STATED_DEFAULT = re.compile(r"`([a-z][a-z0-9_]*)=([^`]+)`\s*(?:\(default|, default)")
+NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:\.\d+)?(?:e[-+]?\d+)?k?(?![\w.])")
+TASK_ID = re.compile(r"`([A-Za-z0-9_]+-v\d+)`")
+REPOSITORY_PATH = re.compile(r"(?<![\w/.-])(?:hyperparams|benchmarks|docs|tests)/")
 PROSE_SECTION = re.compile(r"\b(?:see|under)\s+\*?([A-Z][\w+-]*(?:\s+[a-z][\w-]*){0,4})\*?(?=\s*[),.;:])")
 
 
@@ -224,6 +233,75 @@ def test_every_cross_reference_resolves(page: Path) -> None:
     assert link_problems(page, text) + section_problems(text, titles) == []
 
 
+def _largest(value: float | list[float]) -> float:
+    return max(value) if isinstance(value, list) else value
+
+
+# The per-task tables: page, the start of the table's header, the preset whose blocks it states, and per column the
+# numbers that the column's cell states, in order, from one id's block.
+PER_TASK_TABLES: dict[str, tuple[str, str, dict[str, object]]] = {
+    "docs/usage.md": ("| task | steps |", "aclg_gcmr", {
+        "steps": lambda b: [b["n_timesteps"]],
+        "c, subgoals": lambda b: [b["subgoal_freq"], _largest(b["subgoal_range"])],
+        "sigma high / low": lambda b: [b["high_noise_sigma"], b["low_noise_sigma"]],
+        "reward scale high / low": lambda b: [b["high_reward_scale"], b["low_reward_scale"]],
+        "lambda_adj, margins": lambda b: [b["adjacency_coef"], *b["adjacency_margins"]],
+        "landmarks, shift": lambda b: [b["n_coverage_landmarks"], b["n_novelty_landmarks"], b["landmark_shift"]],
+        "delta_sg": lambda b: [b["soft_relabel_shift"]],
+        "lambda_gp": lambda b: [b["gradient_penalty_coef"]],
+        "lambda_osrp": lambda b: [b["rollout_planning_coef"]],
+        "model start / every, GCMR start": lambda b: [b["dynamics_start_step"], b["dynamics_train_freq"], b["gcmr_start_step"]],
+    }),
+    "docs/methods/higl.md": ("| task | landmarks", "higl", {
+        "landmarks (coverage + novelty)": lambda b: [b["n_coverage_landmarks"], b["n_novelty_landmarks"]],
+        "pseudo-landmark shift": lambda b: [b["landmark_shift"]],
+        "zoo steps": lambda b: [b["n_timesteps"]],
+    }),
+}  # fmt: skip
+
+
+def stated_numbers(cell: str) -> list[float]:
+    """The numbers of a table cell, ``20k`` as 20000, ``+-10`` as 10, a parenthesised ``(factor 0.7)`` left out."""
+    cell = re.sub(r"\(factor [^)]*\)", "", cell).replace("+-", "")
+    return [float(text[:-1]) * 1000 if text.endswith("k") else float(text) for text in NUMBER.findall(cell)]
+
+
+def per_task_problems(text: str, header: str, preset: str, columns: dict[str, object]) -> list[str]:
+    """Where a per-task table states another value than the zoo block of an id of its row."""
+    lines = [line for line in text.splitlines() if line.startswith("|")]
+    start = next(index for index, line in enumerate(lines) if line.startswith(header))
+    names = [cell.strip() for cell in lines[start].strip("|").split("|")]
+    problems = []
+    for line in lines[start + 2 :]:
+        cells = dict(zip(names, (cell.strip() for cell in line.strip("|").split("|"))))
+        if not cells.get(names[0], "").startswith("`"):
+            break
+        ids = TASK_ID.findall(cells[names[0]])
+        for column, expected in columns.items():
+            stated = stated_numbers(cells[column])
+            for position, env_id in enumerate(ids):
+                # A cell with one number per id ("5e5, 1e6") states the id's own.
+                want = expected(block(env_id, preset))
+                mine = stated[position * len(want) : (position + 1) * len(want)] if len(stated) == len(want) * len(ids) else stated
+                if [round(value, 6) for value in mine] != [round(float(value), 6) for value in want]:
+                    problems.append(f"{env_id} {column}: the page says {cells[column]!r}, the {preset} block {want}")
+    return problems
+
+
+@pytest.mark.parametrize("page", list(PER_TASK_TABLES))
+def test_every_per_task_value_is_the_presets(page: str) -> None:
+    header, preset, columns = PER_TASK_TABLES[page]
+    assert per_task_problems((ROOT / page).read_text(encoding="utf-8"), header, preset, columns) == []
+
+
+@pytest.mark.parametrize("page", PAGES, ids=PAGE_IDS)
+def test_a_page_with_repository_paths_in_its_commands_names_the_repository_root(page: str) -> None:
+    text = page.read_text(encoding="utf-8")
+    commands = [body for _, info, body in FENCE.findall(text) if info.strip() in ("bash", "sh", "")]
+    if any(REPOSITORY_PATH.search(body) for body in commands):
+        assert "repository root" in text
+
+
 # The checks fail on what they are meant to catch: the pages as they were before these tests existed.
 DESIGN_CHOICES = """# GCMR
 
@@ -264,3 +342,18 @@ def test_the_checks_catch_names_that_do_not_exist(known_arguments: set[str]) -> 
     options = {option for action in benchmark_parser("learn")._actions for option in action.option_strings}
     assert sorted(calls["learn"] - options) == ["--first-seeds", "--snapshots"]
     assert "--set" in calls["speed"] and calls["speed"] <= {o for a in benchmark_parser("speed")._actions for o in a.option_strings}
+
+
+HIGL_ROW_BEFORE = """
+| task | landmarks (coverage + novelty) | pseudo-landmark shift | zoo steps |
+|---|---|---|---|
+| `PointMaze_UMaze-v3`, `PointMaze_Medium-v3` | 20 + 20 | 0.5 | 5e5 |
+"""
+
+
+def test_the_per_task_check_catches_the_landmark_counts_of_the_stock_mazes() -> None:
+    header, preset, columns = PER_TASK_TABLES["docs/methods/higl.md"]
+    assert per_task_problems(HIGL_ROW_BEFORE, header, preset, columns) == [
+        "PointMaze_UMaze-v3 landmarks (coverage + novelty): the page says '20 + 20', the higl block [60, 60]",
+        "PointMaze_Medium-v3 landmarks (coverage + novelty): the page says '20 + 20', the higl block [60, 60]",
+    ]
