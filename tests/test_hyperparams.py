@@ -155,6 +155,9 @@ def test_reference_preset_runs_the_reference_code_with_its_raw_units() -> None:
     assert ant["dynamics_kwargs"]["max_updates"] is None and ant["gradient_penalty_bound_scale"] == 1 / 2048
     assert ant["gradient_penalty_probe_scale"] == pytest.approx(1 / 30) and ant["target_policy_noise"] == pytest.approx(0.2 / 30)
     assert point["high_target_policy_noise"] == pytest.approx(0.02) and "gradient_penalty_probe_scale" not in point
+    # gymnasium-robotics' mazes: the same shares of their (derived) subgoal range and of the ant's torques.
+    assert reference["PointMaze_UMaze-v3"]["high_target_policy_noise"] == pytest.approx(0.02)
+    assert reference["AntMaze_UMaze-v5"]["gradient_penalty_probe_scale"] == pytest.approx(1 / 30)
     fetch = reference["FetchPushGoal-v0"]
     assert fetch["high_target_policy_noise"] == default["FetchPushGoal-v0"]["high_target_policy_noise"]
     for env_id in TASKS:
