@@ -8,7 +8,7 @@ from stable_baselines3.common.save_util import save_to_pkl
 
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.benchmark.__main__ import main
-from sb3_hrl.benchmark.explore import MazeDistance, SuccessDistance, explore_blocks
+from sb3_hrl.benchmark.explore import MazeDistance, SuccessDistance, SuccessTest, explore_blocks, markdown_table
 from sb3_hrl.buffers import HierarchicalReplayBuffer
 from sb3_hrl.envs.tasks import TASKS
 
@@ -97,6 +97,18 @@ def test_success_distance_measures_to_each_segments_goal() -> None:
     assert both.segments == 4
 
 
+def test_reached_is_the_share_of_segments_that_passed_the_success_test_in_their_own_goal() -> None:
+    buffer = two_step_buffer()
+    buffer.high.ring.data["desired_goal"][:] = th.tensor([0.5, 0.0])
+    # Segments 1 (x 0 -> 0.5) and 2 (0.5 -> 1.0) pass within 0.1 of x = 0.5; segments 3 and 4 never do.
+    first, second = explore_blocks(buffer, 8, True, StraightLine(), block=4, success=SuccessTest(SuccessDistance(), 0.1))
+    assert (first.reached, second.reached) == (1.0, 0.0)
+    (both,) = explore_blocks(buffer, 8, True, StraightLine(), block=8, success=SuccessTest(SuccessDistance(), 0.6))
+    assert both.reached == 0.75  # segment 3 starts at x = 1.0, within 0.6 of 0.5; segment 4 (1.5 -> 2.0) does not
+    (untested,) = explore_blocks(buffer, 8, True, StraightLine(), block=8)
+    assert np.isnan(untested.reached) and markdown_table([untested]).endswith("| - |")
+
+
 def test_absolute_subgoals_are_targets_themselves() -> None:
     first, second = explore_blocks(two_step_buffer(), 8, False, StraightLine(), block=4)
     # Target (1, 0): the first segment (0 -> 0.5) is asked 1 and left 0.5, the second (0.5 -> 1) asked 0.5, left 0.
@@ -142,7 +154,7 @@ def test_command_prints_a_table_per_block(trained: tuple[Path, Path], capsys: py
     assert main(argv) == 0
     lines = capsys.readouterr().out.splitlines()
     assert lines[0].startswith("PointMazeU-v0: the start (0.0, 0.0) is ")
-    assert lines[1] == "| steps | segments | asked | left / asked | moved | closest to goal |"
+    assert lines[1] == "| steps | segments | asked | left / asked | moved | closest to goal | reached |"
     assert [line.split(" | ")[:2] for line in lines[3:]] == [["| 0-50", "5"], ["| 50-100", "5"]]
 
 
@@ -170,7 +182,7 @@ def test_command_reads_a_task_without_a_maze(tmp_path: Path, capsys: pytest.Capt
     # push it there in 100 random steps.
     row = lines[3].split(" | ")
     assert row[:2] == ["| 0-100", "20"]
-    assert 0.25 < float(row[-1].rstrip(" |")) < 0.4
+    assert 0.25 < float(row[-2]) < 0.4 and float(row[-1].rstrip(" |")) == 0.0  # no segment reached the goal
 
 
 def test_command_prints_the_dynamics_models_health(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -15,6 +15,9 @@ ant may be getting further along the maze. Both are in the replay buffer, block 
   table. On every other task (the arms, gymnasium-robotics' envs with their random goals), the smallest distance
   of an achieved goal of the block's segments to its episode's own goal, on the dimensions the task's success test
   reads: below the success radius printed above the table, the episode succeeded at that step.
+- ``reached``: the share of the block's full segments in which an achieved goal passed the task's success test
+  against the segment's own goal: how often the high level's reward, read in its own goals, says success (HIRO's
+  correction relabels subgoals, not goals, so this is all the success its critic sees).
 
 For a model with a dynamics model (GCMR), the health of its latest training rounds follows (``dynamics_history``).
 
@@ -63,6 +66,15 @@ class Block:
     left_over_asked: float
     moved: float
     closest_to_goal: float
+    reached: float
+
+
+@dataclass(frozen=True)
+class SuccessTest:
+    """A task's success test: the distance it reads and the radius within which a step succeeds."""
+
+    distance: SuccessDistance
+    radius: float
 
 
 class MazeDistance:
@@ -145,6 +157,7 @@ def explore_blocks(
     relative_subgoals: bool,
     to_goal: MazeDistance | SuccessDistance,
     block: int,
+    success: SuccessTest | None = None,
 ) -> list[Block]:
     """Per-block statistics of a run's replay buffer.
 
@@ -155,6 +168,7 @@ def explore_blocks(
     :param to_goal: What ``closest to goal`` measures: a :class:`MazeDistance` (through the maze to the evaluation
         goal, from every low-level step) or a :class:`SuccessDistance` (to each segment's own goal).
     :param block: Env steps per block.
+    :param success: The task's success test, for ``reached`` (``nan`` without it).
     :raises ValueError: When the buffer cannot be the model's (it holds more steps than the model took, or more
         than :data:`MAX_MISSING_STEPS` fewer while it has not wrapped), or holds no full segment.
     """
@@ -172,12 +186,18 @@ def explore_blocks(
     length = _chronological(high, "length").astype(int)
     segment_end = num_timesteps - np.cumsum(length[::-1])[::-1] + length
     achieved = _chronological(high, "achieved_goals")
+    desired = _chronological(high, "desired_goal")[:, None]
+    # Entries past a segment's length are padding.
+    k = np.arange(c + 1)
+    in_segment = k <= length[:, None]
+    reached = np.full(len(length), np.nan)
+    if success is not None:
+        reached = np.any(in_segment & (success.distance(achieved, desired) <= success.radius), axis=1).astype(float)
     if isinstance(to_goal, SuccessDistance):
         # The k-th achieved goal of a segment is the state before step segment_end - length + 1 + k, as a
-        # low-level row's achieved goal is the state before its step; entries past the segment's length are padding.
-        k = np.arange(c + 1)
+        # low-level row's achieved goal is the state before its step.
         goal_steps = (segment_end - length + 1)[:, None] + k
-        closest = np.where(k <= length[:, None], to_goal(achieved, _chronological(high, "desired_goal")[:, None]), np.inf)
+        closest = np.where(in_segment, to_goal(achieved, desired), np.inf)
         goal_steps, closest = goal_steps.ravel(), closest.ravel()
     else:
         goal_steps, closest = low_steps, to_goal(_chronological(low, "achieved_goal"))
@@ -209,6 +229,7 @@ def explore_blocks(
                 left_over_asked=float(np.median(left[in_segments] / asked[in_segments])),
                 moved=float(np.median(moved[in_segments])),
                 closest_to_goal=float(closest[in_steps].min()),
+                reached=float(np.mean(reached[in_segments])),
             )
         )
     return blocks
@@ -217,14 +238,14 @@ def explore_blocks(
 def markdown_table(blocks: list[Block]) -> str:
     """The blocks as a markdown table, one row per block."""
     lines = [
-        "| steps | segments | asked | left / asked | moved | closest to goal |",
-        "|---|---|---|---|---|---|",
+        "| steps | segments | asked | left / asked | moved | closest to goal | reached |",
+        "|---|---|---|---|---|---|---|",
     ]
     for b in blocks:
         steps = f"{b.start // 1000}k-{b.end // 1000}k" if b.start % 1000 == b.end % 1000 == 0 else f"{b.start}-{b.end}"
         lines.append(
             f"| {steps} | {b.segments} | {b.asked:.2f} | {b.left_over_asked:.2f} | "
-            f"{b.moved:.2f} | {b.closest_to_goal:.2f} |"
+            f"{b.moved:.2f} | {b.closest_to_goal:.2f} | {'-' if np.isnan(b.reached) else f'{b.reached:.3f}'} |"
         )
     return "\n".join(lines)
 
@@ -253,7 +274,8 @@ def main(args: argparse.Namespace) -> int:
                 f"{args.replay_buffer} holds a {type(buffer).__name__}, not a HierarchicalTD3 replay buffer (saved by "
                 "model.save_replay_buffer, or by the zoo's --save-replay-buffer)."
             )
-        blocks = explore_blocks(buffer, data["num_timesteps"], data["relative_subgoals"], to_goal, args.block)
+        success = SuccessTest(SuccessDistance(_success_dims(task)), task.success_radius)
+        blocks = explore_blocks(buffer, data["num_timesteps"], data["relative_subgoals"], to_goal, args.block, success)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from None
     if isinstance(to_goal, MazeDistance):
