@@ -26,8 +26,9 @@ from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, StepBatch
 from sb3_hrl.dynamics import DynamicsEnsemble, DynamicsFit, holdout_slots
 from sb3_hrl.goals import SubgoalScheme
 from sb3_hrl.losses import (
+    GOALS_PER_STATE,
     PLANNING_CHUNK_ROWS,
-    PLANNING_ROWS_PER_STATE,
+    SUBGOALS_PER_GOAL,
     gradient_bound,
     gradient_penalty,
     probe_actions,
@@ -125,6 +126,8 @@ def planning_gradient(
     generator: th.Generator,
     *,
     coef: float,
+    goals_per_state: int = GOALS_PER_STATE,
+    subgoals_per_goal: int = SUBGOALS_PER_GOAL,
     target_noise: float,
     target_noise_clip: float,
     autocast: Callable[[], AbstractContextManager[Any]],
@@ -134,13 +137,14 @@ def planning_gradient(
     batch (see ``sb3_hrl.losses.rollout_planning_loss``); returns the loss, or None if ``check`` found it not
     finite (skip mode: the caller discards the step).
 
-    The 100 rows per state (12,800 for 128 states) run in chunks of about ``PLANNING_CHUNK_ROWS``, each
+    A state's ``goals_per_state x subgoals_per_goal`` rows (the paper's 100: 12,800 for 128 states) run in chunks of
+    about ``PLANNING_CHUNK_ROWS``, each
     backpropagated at once: the same gradient as one pass, with activations that stay in cache (1.65x faster on
     a CPU) and a fraction of the memory. Subgoals are drawn around pi_hi with std half the range's half-width.
     """
     low, high = policy.subgoal_scheme.bounds(batch.observation.device)
     n_states = len(batch.observation)
-    n_chunks = min(n_states, math.ceil(n_states * PLANNING_ROWS_PER_STATE / PLANNING_CHUNK_ROWS))
+    n_chunks = min(n_states, math.ceil(n_states * goals_per_state * subgoals_per_goal / PLANNING_CHUNK_ROWS))
     total = 0.0
     for observation, achieved_goal in zip(batch.observation.chunk(n_chunks), batch.achieved_goal.chunk(n_chunks)):
         with autocast():
@@ -154,6 +158,8 @@ def planning_gradient(
                 subgoal_std=0.5 * (high - low) / 2,
                 target_noise=target_noise,
                 target_noise_clip=target_noise_clip,
+                goals_per_state=goals_per_state,
+                subgoals_per_goal=subgoals_per_goal,
             ).float()
         weight = len(observation) / n_states
         value = check("osrp_loss", chunk)

@@ -28,9 +28,9 @@ if TYPE_CHECKING:
 
 GOALS_PER_STATE = 10
 SUBGOALS_PER_GOAL = 10
-PLANNING_ROWS_PER_STATE = GOALS_PER_STATE * SUBGOALS_PER_GOAL
-"""OSRP pairs each state with 10 goals of its batch and each pair with 10 subgoals (the reference's 12,800 rows
-for 128 states)."""
+"""The paper's OSRP sample: each state paired with 10 goals of its batch and each pair with 10 subgoals (the
+reference's 12,800 rows for 128 states); ``HierarchicalTD3``'s ``rollout_planning_goals`` and
+``rollout_planning_subgoals``."""
 PLANNING_CHUNK_ROWS = 2048
 """Rows of one OSRP forward/backward chunk: large enough to fill the matmuls, small enough to stay in cache."""
 

@@ -1,6 +1,7 @@
 """GCMR's gradient penalty and rollout planning term."""
 
 import numpy as np
+import pytest
 import torch as th
 from torch import nn
 
@@ -93,3 +94,32 @@ def test_planning_loss_rows_and_gradient_through_the_model() -> None:
     )
     grads = th.autograd.grad(loss, list(model.policy.low.actor.parameters()), allow_unused=True)
     assert all(g is None or th.all(g == 0) for g in grads)
+
+
+class CountingModel(ScaledShift):
+    """Records how many rows each prediction takes."""
+
+    def __init__(self) -> None:
+        self.rows: list[int] = []
+
+    def predict(self, state: th.Tensor, action: th.Tensor, generator: th.Generator) -> th.Tensor:
+        self.rows.append(state.shape[0])
+        return super().predict(state, action, generator)
+
+
+def test_the_planning_sample_is_goals_times_subgoals_per_state() -> None:
+    model = HierarchicalTD3(
+        "MultiInputPolicy", PlaneGoalEnv(), policy_kwargs=dict(net_arch=[16]), rollout_planning_coef=1.0,
+        rollout_planning_goals=2, rollout_planning_subgoals=3, learning_starts=10, high_batch_size=4, seed=0,
+    )  # fmt: skip
+    model.learn(60)
+    counting = CountingModel()
+    model.dynamics = counting
+    params = list(model.policy.low.actor.parameters())
+    assert model._rollout_planning_gradient(params, stats={})
+    assert sum(counting.rows) == 4 * 2 * 3  # the high-level batch's 4 states, 2 goals each, 3 subgoals per pair
+
+
+def test_a_planning_sample_of_zero_is_named() -> None:
+    with pytest.raises(ValueError, match="rollout_planning_subgoals must be >= 1, got 0"):
+        HierarchicalTD3("MultiInputPolicy", PlaneGoalEnv(), rollout_planning_subgoals=0)

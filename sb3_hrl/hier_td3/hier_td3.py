@@ -156,6 +156,10 @@ class HierarchicalTD3(TD3):
     :param rollout_planning_coef: GCMR's lambda_osrp on the low-level actor's one-step rollout planning term;
         0 disables it.
     :param rollout_planning_freq: The planning term is added on every this many low-level actor updates.
+    :param rollout_planning_goals: Final goals of the high-level batch paired with each of its states by the planning
+        term (the paper's 10).
+    :param rollout_planning_subgoals: Subgoals drawn around pi_hi for each (state, goal) pair (the paper's 10): a
+        state's rows are goals x subgoals, 12,800 for a batch of 128 at the defaults.
     :param dynamics_kwargs: Settings of the dynamics ensemble (the arguments of ``sb3_hrl.DynamicsEnsemble``):
         ``n_members`` (5), ``hidden_size`` (256), ``learning_rate`` (5e-3), ``batch_size`` (512), ``max_epochs``
         (50), ``max_updates`` (1000 Adam steps per round; ``None``: unbounded, the reference), ``holdout_fraction``
@@ -268,6 +272,8 @@ class HierarchicalTD3(TD3):
         critic_updates_per_step: int = 5,
         rollout_planning_coef: float = 0.0,
         rollout_planning_freq: int = 10,
+        rollout_planning_goals: int = 10,
+        rollout_planning_subgoals: int = 10,
         dynamics_kwargs: dict[str, Any] | None = None,
         dynamics_start_step: int = 20_000,
         dynamics_train_freq: int = 2000,
@@ -360,6 +366,8 @@ class HierarchicalTD3(TD3):
         self.critic_updates_per_step = critic_updates_per_step
         self.rollout_planning_coef = rollout_planning_coef
         self.rollout_planning_freq = rollout_planning_freq
+        self.rollout_planning_goals = rollout_planning_goals
+        self.rollout_planning_subgoals = rollout_planning_subgoals
         if dynamics_kwargs is not None and not isinstance(dynamics_kwargs, dict):
             raise ValueError(
                 f"dynamics_kwargs must be a dict, got {type(dynamics_kwargs).__name__} {dynamics_kwargs!r} (in a zoo "
@@ -421,6 +429,8 @@ class HierarchicalTD3(TD3):
             "gradient_penalty_probes",
             "critic_updates_per_step",
             "rollout_planning_freq",
+            "rollout_planning_goals",
+            "rollout_planning_subgoals",
             "dynamics_train_freq",
         ):
             if int(getattr(self, name)) < 1:
@@ -871,6 +881,8 @@ class HierarchicalTD3(TD3):
             params,
             self._generator,
             coef=self.rollout_planning_coef,
+            goals_per_state=self.rollout_planning_goals,
+            subgoals_per_goal=self.rollout_planning_subgoals,
             target_noise=self.high_target_policy_noise,
             target_noise_clip=self.high_target_noise_clip,
             autocast=self._gcmr_autocast,
