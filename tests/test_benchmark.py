@@ -777,3 +777,49 @@ def test_a_killed_benchmark_command_takes_its_measurement_process_with_it() -> N
     while Path(f"/proc/{child}").exists() and time.time() < deadline:
         time.sleep(0.1)
     assert not Path(f"/proc/{child}").exists()
+
+
+def test_the_gcmr_split_is_the_median_of_within_round_differences() -> None:
+    from sb3_hrl.benchmark import terms
+
+    def run(config: str, seed: int, ms: float, bound: float = 0.0) -> dict:
+        return {"config": config, "seed": seed, "steps_per_s": 1000 / ms, "sections_s": {"penalty_bound": bound * 0.01}}
+
+    # Round 1 is slow for every configuration alike: differences within a round cancel it.
+    runs = [
+        run("gcmr", 0, 100.0, bound=3.0), run("gcmr", 1, 200.0, bound=3.0), run("gcmr", 2, 110.0, bound=4.0),
+        run("gcmr-no_extra_critic_updates", 0, 60.0), run("gcmr-no_extra_critic_updates", 1, 150.0),
+        run("gcmr-no_extra_critic_updates", 2, 70.0),
+        run("gcmr-no_gradient_penalty", 0, 40.0), run("gcmr-no_gradient_penalty", 1, 120.0),
+        run("gcmr-no_gradient_penalty", 2, 55.0),
+        run("gcmr-no_rollout_planning", 0, 90.0), run("gcmr-no_rollout_planning", 1, 190.0),
+        run("gcmr-no_rollout_planning", 2, 99.0),
+    ]  # fmt: skip
+    split = terms.split(runs, steps=10)["gcmr"]
+    costs = {name: term["ms_per_step"] for name, term in split["terms"].items()}
+    assert costs == pytest.approx({"extra_critic_updates": 40.0, "gradient_penalty": 20.0, "rollout_planning": 10.0})
+    assert split["terms"]["extra_critic_updates"]["share_of_step"] == pytest.approx(40.0 / 110.0)
+    assert split["penalty_bound_ms"] == pytest.approx(3.0) and split["step_ms"] == pytest.approx(110.0)
+    # Only the terms a configuration has get a variant.
+    assert [name for name, _ in terms.variants("hiro", {"correction": "hiro"})] == []
+    assert [name for name, _ in terms.variants("g", {"correction": "model", "rollout_planning_coef": 1e-4})] == [
+        "g-no_rollout_planning", "g-no_model_correction"
+    ]
+
+
+def test_speed_splits_gcmr_into_its_terms(tmp_path: Path, capsys) -> None:
+    report_path = tmp_path / "speed.json"
+    small = ["--set", "dynamics_kwargs={hidden_size: 16, max_epochs: 1}", "--set", "batch_size=16", "--set", "high_batch_size=16"]
+    args = ["speed", "--env", ENV_ID, "--configs", "gcmr", "--steps", "20", "--warmup-steps", "60", "--repeats", "1"]
+    assert main([*args, *small, "--threads", "1", "--split-gcmr", "--json", str(report_path)]) == 0
+    report = json.loads(report_path.read_text())
+    assert {run["config"] for run in report["runs"]} == {
+        "td3", "gcmr", "gcmr-no_extra_critic_updates", "gcmr-no_gradient_penalty", "gcmr-no_rollout_planning",
+        "gcmr-no_model_correction",
+    }  # fmt: skip
+    variant = next(run for run in report["runs"] if run["config"] == "gcmr-no_rollout_planning")
+    assert "sb3_hrl.gcmr.reward_lipschitz_bound" in variant["timed"] and variant["features_at_start"]["gcmr_active"]
+    split = report["summary"]["terms"]["gcmr"]
+    assert set(split["terms"]) == {"extra_critic_updates", "gradient_penalty", "rollout_planning", "model_correction"}
+    assert split["penalty_bound_ms"] > 0  # L_r is timed in the full run
+    assert "planning term" in capsys.readouterr().out

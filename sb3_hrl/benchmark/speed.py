@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
+import importlib
 import inspect
 import json
 import multiprocessing
@@ -38,7 +39,8 @@ import torch as th
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecEnv, VecEnvWrapper
 
-from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides
+from sb3_hrl.benchmark import terms
+from sb3_hrl.benchmark.configs import Config, PresetNotFoundError, find_config, model_spec, parse_overrides, read_block
 from sb3_hrl.benchmark.dispatch import DispatchCounter, op_overhead
 from sb3_hrl.benchmark.flops import hierarchical_step_flops, matmul_rate, td3_step_flops
 from sb3_hrl.benchmark.learn import die_with_parent
@@ -60,10 +62,14 @@ TIMED_METHODS = (
     (("train_dynamics", "dynamics.fit"), "dynamics"),
     (("_train_adjacency",), "adjacency"),
 )
+# (module, function, section): module functions timed in the run's own process (GCMR's bound L_r through the model,
+# which the penalty computes inside the low-level update).
+TIMED_FUNCTIONS = (("sb3_hrl.gcmr", "reward_lipschitz_bound", "penalty_bound"),)
 SECTIONS = (
     "env",
     "collection",
     "low_update",
+    "penalty_bound",
     "high_update",
     "correction",
     "landmark_selection",
@@ -174,6 +180,9 @@ def instrument(model: Any, timer: SectionTimer) -> list[str]:
         return callback
 
     model._init_callback = timed_init_callback
+    for module_name, function, section in TIMED_FUNCTIONS:
+        if timed(timer, importlib.import_module(module_name), function, section):
+            done.append(f"{module_name}.{function}")
     return [*done, "callbacks", "env"]
 
 
@@ -487,6 +496,7 @@ def format_table(report: dict[str, Any]) -> str:
         ("env", lambda s: s["ms_per_step"]["env"]),
         ("collect", lambda s: s["ms_per_step"]["collection"]),
         ("low", lambda s: s["ms_per_step"]["low_update"]),
+        ("L_r", lambda s: s["ms_per_step"]["penalty_bound"]),
         ("high", lambda s: s["high_update_incl_parts_ms"]),
         ("corr", lambda s: s["ms_per_step"]["correction"]),
         ("lm-sel", lambda s: s["ms_per_step"]["landmark_selection"]),
@@ -498,7 +508,8 @@ def format_table(report: dict[str, Any]) -> str:
     ]
     # Only the time columns some configuration spends time in.
     columns = [(title, get) for title, get in columns if any(get(s) > 0.0005 for s in configs.values())]
-    header = f"{'config':<10} {'steps/s':>8} {'xTD3':>6} {'ms/step':>8} " + " ".join(f"{t:>7}" for t, _ in columns)
+    width = max(10, *(len(name) for name in configs))
+    header = f"{'config':<{width}} {'steps/s':>8} {'xTD3':>6} {'ms/step':>8} " + " ".join(f"{t:>7}" for t, _ in columns)
     header += f" {'floor':>7} {'xfloor':>6} {'RSS MiB':>7} {'prec':>5}"
     counted = any(s["dispatch"] for s in configs.values())
     if counted:
@@ -506,7 +517,7 @@ def format_table(report: dict[str, Any]) -> str:
     lines = [header]
     for name, s in configs.items():
         ratio = "-" if s["step_time_vs_td3"] is None else f"{s['step_time_vs_td3']:.2f}"
-        row = f"{name:<10} {s['steps_per_s']:>8.1f} {ratio:>6} {s['step_ms']:>8.2f} "
+        row = f"{name:<{width}} {s['steps_per_s']:>8.1f} {ratio:>6} {s['step_ms']:>8.2f} "
         row += " ".join(f"{get(s):>7.2f}" for _, get in columns)
         row += f" {s['floor']['floor_ms']:>7.2f} {s['floor']['measured_over_floor']:>6.1f} {s['peak_rss_mb']:>7.0f}"
         row += f" {precision_label(s.get('precisions', {})):>5}"
@@ -522,7 +533,7 @@ def format_table(report: dict[str, Any]) -> str:
         f"{report['runs'][0]['threads']} torch thread(s), {settings['n_envs']} {settings['vec_env']} env(s), "
         f"gradient_steps {report['runs'][0]['gradient_steps']}; matmul 2048x300 @ 300x300: {rate:.1f} GFLOP/s.",
         "xTD3: step time over td3's in the same round. Time columns: ms per env step; 'high' includes 'corr' and "
-        "'lm-sel'. floor: FLOPs per step (without dynamics training) at the matmul rate, in ms; xfloor: "
+        "'lm-sel'; 'L_r' is the gradient penalty's bound through the model, timed out of 'low'. floor: FLOPs per step (without dynamics training) at the matmul rate, in ms; xfloor: "
         "(ms/step - dynamics) / floor. RSS: peak resident memory of the run's process, the "
         f"~{statistics.median(c['rss_before_model_mb'] for c in configs.values()):.0f} MiB of the imports included. "
         "prec: the precision GCMR's and the landmarks' computations ran in ('-': none).",
@@ -537,7 +548,7 @@ def format_table(report: dict[str, Any]) -> str:
         )
     for name, s in configs.items():
         full = s["floor"]["dynamics_training_full_data_ms"]
-        if full > 0:
+        if full > 0 and terms.SEPARATOR not in name:
             rounds = s["calls"].get("dynamics", 0)
             notes.append(
                 f"{name}: dynamics training on a full buffer (60k rows, max epochs, every dynamics_train_freq steps) "
@@ -556,7 +567,43 @@ def format_table(report: dict[str, Any]) -> str:
             notes.append(f"warning: {name} began its timed steps with {off} off; raise --warmup-steps.")
     for name, reason in report["skipped"].items():
         notes.append(f"skipped {name}: {reason}")
-    return "\n".join([*lines, "", *notes])
+    split = report["summary"].get("terms")
+    return "\n".join([*lines, "", *notes, *(["", format_terms(split, configs)] if split else [])])
+
+
+TERM_LABELS = {
+    "extra_critic_updates": "extra critic updates",
+    "gradient_penalty": "gradient penalty",
+    "rollout_planning": "planning term",
+    "model_correction": "model-based correction",
+}
+
+
+def format_terms(split: dict[str, Any], configs: dict[str, Any]) -> str:
+    """The ``--split-gcmr`` table: per GCMR configuration, each term's ms per env step and share of its step."""
+    names = list(split)
+    lines = [f"{'GCMR term':<32} " + " ".join(f"{name:>22}" for name in names)]
+    for term, label in TERM_LABELS.items():
+        cells = [split[name]["terms"].get(term) for name in names]
+        if any(cells):
+            lines.append(f"{label:<32} " + " ".join(
+                f"{c['ms_per_step']:>11.2f} ms ({100 * c['share_of_step']:>3.0f}%)" if c else f"{'-':>22}" for c in cells))  # fmt: skip
+        if term == "gradient_penalty":
+            bound = [f"{split[name]['penalty_bound_ms']:>19.2f} ms" for name in names]
+            lines.append(f"{'  of which L_r through the model':<32} " + " ".join(bound))
+    rows = {
+        "dynamics training, this window": lambda name: f"{split[name]['dynamics_window_ms']:>19.2f} ms",
+        "dynamics training, full buffer": lambda name: f"{configs[name]['floor']['dynamics_training_full_data_ms']:>19.2f} ms",
+        "the whole step": lambda name: f"{split[name]['step_ms']:>19.2f} ms",
+    }
+    lines += [f"{label:<32} " + " ".join(cell(name) for name in names) for label, cell in rows.items()]
+    others = [f"{name} {s['step_ms']:.2f} ms" for name, s in configs.items() if terms.SEPARATOR not in name and name not in split]
+    lines += [
+        f"The other configurations' steps in the same run: {', '.join(others)}.",
+        "A term's cost: the step it is measured against minus the step without it (sb3_hrl.benchmark.terms), the median "
+        "of the within-round differences; 'full buffer': the FLOP model's estimate at the matmul rate.",
+    ]
+    return "\n".join(lines)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -599,6 +646,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="After the first repeat's timed steps, count kernel launches and host syncs per env step by section "
         "over as many more steps (slower: every tensor operation is intercepted).",
     )
+    parser.add_argument(
+        "--split-gcmr",
+        action="store_true",
+        help="Also time each configuration that has GCMR's terms without each of them, interleaved, and report what "
+        "each term costs per env step (sb3_hrl.benchmark.terms).",
+    )
     parser.add_argument("--json", type=Path, default=None, help="Also write the full report (every run) to this file.")
 
 
@@ -621,13 +674,20 @@ def main(args: argparse.Namespace) -> int:
         except PresetNotFoundError as exc:
             skipped[name] = str(exc)
             print(f"skipping {name}: {exc}", file=sys.stderr)
+    variant_overrides: dict[str, dict[str, Any]] = {}
+    if args.split_gcmr:
+        for config in [config for config in configs if config.algo == "hier_td3"]:
+            for name, without in terms.variants(config.name, {**read_block(config.path, args.env), **overrides}):
+                configs.append(Config(name, config.algo, config.path))
+                variant_overrides[name] = without
     start_machine = machine()
     runs: list[dict[str, Any]] = []
     for repeat in range(args.repeats):
         for config in list(configs):
             spec = RunSpec(
                 config, args.env, args.steps, args.warmup_steps, repeat, args.threads, args.device,
-                args.n_envs, args.vec_env, overrides, args.count_launches and repeat == 0,
+                args.n_envs, args.vec_env, {**overrides, **variant_overrides.get(config.name, {})},
+                args.count_launches and repeat == 0,
             )  # fmt: skip
             try:
                 run = run_isolated(measure, spec)
@@ -645,7 +705,7 @@ def main(args: argparse.Namespace) -> int:
     report = {
         "settings": settings,
         "machine": {**start_machine, "load_average_end": os.getloadavg()},
-        "summary": summarise(runs, args.steps),
+        "summary": {**summarise(runs, args.steps), **({"terms": terms.split(runs, args.steps)} if args.split_gcmr else {})},
         "skipped": skipped,
         "runs": runs,
     }
