@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import warnings
 
 import gymnasium as gym
 import pytest
@@ -59,3 +60,13 @@ def test_an_id_trains_on_the_zoo_env_and_logs_the_success_rate() -> None:
     assert wrappers(model.env.envs[0]) == wrappers(zoo_env("PointMaze_UMaze-v3").envs[0])
     model.learn(310)  # one 300-step episode
     assert len(model.ep_success_buffer) == 1  # SB3 logs rollout/success_rate from it
+
+
+def test_an_env_without_its_tasks_wrappers_is_named() -> None:
+    with pytest.warns(UserWarning, match=r"lacks \['sb3_hrl.envs.wrappers.SuccessInfoWrapper', .*TimeFeatureWrapper'\]") as caught:
+        HierarchicalTD3("MultiInputPolicy", gym.make("PointMaze_UMaze-v3"), "hiro", buffer_size=10, high_buffer_size=10)
+    assert caught[0].filename == __file__  # the caller's line
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", UserWarning)
+        for env in (make_env("PointMaze_UMaze-v3"), gym.make("FetchReach-v4")):  # its wrappers; a task with none
+            HierarchicalTD3("MultiInputPolicy", env, "hiro", buffer_size=10, high_buffer_size=10)

@@ -7,6 +7,7 @@ logs the success rate that the zoo's runs do.
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 import gymnasium as gym
@@ -61,3 +62,30 @@ def make_env(env_id: str, n_envs: int = 1, seed: int | None = None, *, env_kwarg
     return make_vec_env(
         make, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, wrapper_class=wrapper_class, vec_env_cls=DummyVecEnv
     )
+
+
+def missing_wrappers(env: Any) -> list[str]:
+    """
+    The wrappers of its task's zoo block that ``env`` (a gymnasium env or an SB3 VecEnv) lacks: a model trained on it
+    would not see what the zoo's runs see (``SuccessInfoWrapper``: no ``rollout/success_rate``; the clock feature:
+    another observation).
+    """
+    missing = []
+    for name in env_wrappers(find_task(env)):
+        module, _, class_name = name.rpartition(".")
+        wrapper = getattr(importlib.import_module(module), class_name)
+        if isinstance(env, VecEnv):
+            present = all(env.env_is_wrapped(wrapper))
+        else:
+            present = _is_wrapped(env, wrapper)
+        if not present:
+            missing.append(name)
+    return missing
+
+
+def _is_wrapped(env: gym.Env, wrapper: type) -> bool:
+    while isinstance(env, gym.Wrapper):
+        if isinstance(env, wrapper):
+            return True
+        env = env.env
+    return False

@@ -29,7 +29,7 @@ from sb3_hrl.adjacency import AdjacencyMemory, AdjacencyNetwork, fit_adjacency
 from sb3_hrl.buffers import HierarchicalReplayBuffer, SegmentBatch, SegmentRecorder, StepBatch
 from sb3_hrl.callbacks import DynamicsTrainingCallback, LandmarkGraphCallback
 from sb3_hrl.dynamics import DynamicsEnsemble
-from sb3_hrl.envs.make import make_env
+from sb3_hrl.envs.make import make_env, missing_wrappers
 from sb3_hrl.gcmr import DYNAMICS_DATA_DEFAULTS, DYNAMICS_INTEGER_KWARGS, DYNAMICS_MODEL_KWARGS, DYNAMICS_TARGETS
 from sb3_hrl.goals import SubgoalScheme, check_goal_env_spaces
 from sb3_hrl.guidance import LANDMARK_LOSSES, adjacency_constraint, landmark_guidance
@@ -291,6 +291,14 @@ class HierarchicalTD3(TD3):
     ) -> None:
         if isinstance(env, str):
             env = make_env(env, seed=seed)  # with its task's wrappers, as the zoo builds it
+        missing = [] if env is None else missing_wrappers(env)
+        if missing:
+            warnings.warn(
+                f"The env lacks {missing}, which the zoo and sb3_hrl.make_env add for its task: rollout/success_rate "
+                "or the observation then differ from the zoo's runs. Pass the env id, or sb3_hrl.make_env(env_id), "
+                "to train what the zoo trains.",
+                stacklevel=4,  # the caller of the constructor's two decorators
+            )
         super().__init__(
             policy,
             env,
