@@ -10,7 +10,9 @@ from sb3_hrl.envs.wrappers import TimeFeatureWrapper
 
 from sb3_hrl import HierarchicalTD3
 from sb3_hrl.landmarks import LandmarkGraph, max_plus_closure
-from sb3_hrl.plot import NoLandmarksError, main, planned_path, plot_landmarks, plot_rollout, rollout_data, rollout_figure
+from sb3_hrl.plot import (
+    NoLandmarksError, main, model_env, planned_path, plot_landmarks, plot_rollout, rollout_data, rollout_figure,
+)  # fmt: skip
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 TINY = dict(
@@ -143,7 +145,7 @@ def test_rollout_targets_follow_the_subgoal_scheme(relative: bool) -> None:
     hiro = {**TINY, "landmark_loss": None, "relative_subgoals": relative}
     model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", **hiro)
     (rollout,) = rollout_data(model, "PointMazeU-v0", seed=2)
-    env = gym.make("PointMazeU-v0", evaluate=True)
+    env = model_env(model, "PointMazeU-v0")  # built from the id, the model sees the zoo's clock feature
     obs, _ = env.reset(seed=2)
     env.close()
     _, state = model.predict(obs)

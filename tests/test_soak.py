@@ -49,7 +49,8 @@ def test_soak_records_every_interval(soak_run) -> None:
     out, rows = soak_run
     assert [row["steps"] for row in rows] == [100, 200, 300]
     assert all(row["steps_per_s"] > 0 and row["rss_mb"] > row["buffer_mb"] > 0 for row in rows)
-    assert all(row["rss_minus_buffer_mb"] == pytest.approx(row["rss_mb"] - row["buffer_mb"], abs=1e-3) for row in rows)
+    # To the CSV's 6 significant digits (two decimals once the RSS passes 1,000 MiB, as in a long test session).
+    assert all(row["rss_minus_buffer_mb"] == pytest.approx(row["rss_mb"] - row["buffer_mb"], rel=2e-5, abs=1e-3) for row in rows)
     # Written rows grow with the steps (one low-level row per step, SB3 stores a step after its callback).
     low = [row["buffer_mb"] for row in rows]
     assert low[0] < low[1] < low[2]
