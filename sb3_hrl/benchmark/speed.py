@@ -533,7 +533,8 @@ def format_table(report: dict[str, Any]) -> str:
         f"{report['runs'][0]['threads']} torch thread(s), {settings['n_envs']} {settings['vec_env']} env(s), "
         f"gradient_steps {report['runs'][0]['gradient_steps']}; matmul 2048x300 @ 300x300: {rate:.1f} GFLOP/s.",
         "xTD3: step time over td3's in the same round. Time columns: ms per env step; 'high' includes 'corr' and "
-        "'lm-sel'; 'L_r' is the gradient penalty's bound through the model, timed out of 'low'. floor: FLOPs per step (without dynamics training) at the matmul rate, in ms; xfloor: "
+        "'lm-sel'; 'L_r' is the gradient penalty's bound through the model, timed out of 'low'. floor: FLOPs per "
+        "step (without dynamics training) at the matmul rate, in ms; xfloor: "
         "(ms/step - dynamics) / floor. RSS: peak resident memory of the run's process, the "
         f"~{statistics.median(c['rss_before_model_mb'] for c in configs.values()):.0f} MiB of the imports included. "
         "prec: the precision GCMR's and the landmarks' computations ran in ('-': none).",
@@ -593,11 +594,15 @@ def format_terms(split: dict[str, Any], configs: dict[str, Any]) -> str:
             lines.append(f"{'  of which L_r through the model':<32} " + " ".join(bound))
     rows = {
         "dynamics training, this window": lambda name: f"{split[name]['dynamics_window_ms']:>19.2f} ms",
-        "dynamics training, full buffer": lambda name: f"{configs[name]['floor']['dynamics_training_full_data_ms']:>19.2f} ms",
+        "dynamics training, full buffer": lambda name: (
+            f"{configs[name]['floor']['dynamics_training_full_data_ms']:>19.2f} ms"
+        ),
         "the whole step": lambda name: f"{split[name]['step_ms']:>19.2f} ms",
     }
     lines += [f"{label:<32} " + " ".join(cell(name) for name in names) for label, cell in rows.items()]
-    others = [f"{name} {s['step_ms']:.2f} ms" for name, s in configs.items() if terms.SEPARATOR not in name and name not in split]
+    others = [
+        f"{name} {s['step_ms']:.2f} ms" for name, s in configs.items() if terms.SEPARATOR not in name and name not in split
+    ]
     lines += [
         f"The other configurations' steps in the same run: {', '.join(others)}.",
         "A term's cost: the step it is measured against minus the step without it (sb3_hrl.benchmark.terms), the median "
@@ -705,10 +710,12 @@ def main(args: argparse.Namespace) -> int:
     report = {
         "settings": settings,
         "machine": {**start_machine, "load_average_end": os.getloadavg()},
-        "summary": {**summarise(runs, args.steps), **({"terms": terms.split(runs, args.steps)} if args.split_gcmr else {})},
+        "summary": summarise(runs, args.steps),
         "skipped": skipped,
         "runs": runs,
     }
+    if args.split_gcmr:
+        report["summary"]["terms"] = terms.split(runs, args.steps)
     print(format_table(report))
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)

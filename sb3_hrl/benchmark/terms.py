@@ -44,7 +44,9 @@ class Term:
 
 
 TERMS: tuple[Term, ...] = (
-    Term("extra_critic_updates", {"critic_updates_per_step": 1, "gradient_penalty_freq": 1}, None, "gradient_penalty_coef"),
+    Term(
+        "extra_critic_updates", {"critic_updates_per_step": 1, "gradient_penalty_freq": 1}, None, "gradient_penalty_coef"
+    ),
     Term("gradient_penalty", {"gradient_penalty_coef": 0.0}, "extra_critic_updates", "gradient_penalty_coef"),
     Term("rollout_planning", {"rollout_planning_coef": 0.0}, None, "rollout_planning_coef"),
     Term("model_correction", {"correction": "hiro"}, None, "correction"),
@@ -89,10 +91,14 @@ def split(runs: list[dict[str, Any]], steps: int) -> dict[str, dict[str, Any]]:
             full = statistics.median(step_ms[config, seed] for seed in paired)
             terms[term.name] = {"ms_per_step": cost, "share_of_step": cost / full}
         full_runs = [run for run in runs if run["config"] == config]
+
+        def section_ms(section: str) -> float:
+            return statistics.median(1000 * run["sections_s"].get(section, 0.0) / steps for run in full_runs)
+
         report[config] = {
             "step_ms": statistics.median(step_ms[config, seed] for seed in rounds),
             "terms": terms,
-            "penalty_bound_ms": statistics.median(1000 * run["sections_s"].get("penalty_bound", 0.0) / steps for run in full_runs),
-            "dynamics_window_ms": statistics.median(1000 * run["sections_s"].get("dynamics", 0.0) / steps for run in full_runs),
+            "penalty_bound_ms": section_ms("penalty_bound"),
+            "dynamics_window_ms": section_ms("dynamics"),
         }
     return report

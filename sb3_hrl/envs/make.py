@@ -11,7 +11,7 @@ import importlib
 from typing import Any
 
 import gymnasium as gym
-from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.env_util import is_wrapped, make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
 from sb3_hrl.envs.tasks import StockSpec, Task, find_task, registered_spec
@@ -37,7 +37,9 @@ def env_wrappers(task: Task | None) -> tuple[str, ...]:
     return wrappers
 
 
-def make_env(env_id: str, n_envs: int = 1, seed: int | None = None, *, env_kwargs: dict[str, Any] | None = None) -> VecEnv:
+def make_env(
+    env_id: str, n_envs: int = 1, seed: int | None = None, *, env_kwargs: dict[str, Any] | None = None
+) -> VecEnv:
     """
     The training VecEnv of ``env_id`` as ``python -m rl_zoo3.train --algo hier_td3 --env <env_id>`` builds it:
     ``n_envs`` copies of the registered env, each in SB3's ``Monitor`` and then its task's wrappers, in a
@@ -74,18 +76,7 @@ def missing_wrappers(env: Any) -> list[str]:
     for name in env_wrappers(find_task(env)):
         module, _, class_name = name.rpartition(".")
         wrapper = getattr(importlib.import_module(module), class_name)
-        if isinstance(env, VecEnv):
-            present = all(env.env_is_wrapped(wrapper))
-        else:
-            present = _is_wrapped(env, wrapper)
+        present = all(env.env_is_wrapped(wrapper)) if isinstance(env, VecEnv) else is_wrapped(env, wrapper)
         if not present:
             missing.append(name)
     return missing
-
-
-def _is_wrapped(env: gym.Env, wrapper: type) -> bool:
-    while isinstance(env, gym.Wrapper):
-        if isinstance(env, wrapper):
-            return True
-        env = env.env
-    return False

@@ -158,14 +158,16 @@ def goal_scale(
         if cell is None and box is not None:
             cell, source = float(np.max(box[1] - box[0])) / CELLS_PER_GOAL_BOX, box_source
         if cell is None and subgoal_range is not None:
-            cell, source = float(np.max(np.asarray(subgoal_range, dtype=np.float64))) / CELL_MULTIPLES["subgoal_range"], "subgoal_range"
+            widest = float(np.max(np.asarray(subgoal_range, dtype=np.float64)))
+            cell, source = widest / CELL_MULTIPLES["subgoal_range"], "subgoal_range"
         if cell is not None:
             return GoalScale(True, cell=cell, source=source)
     else:
         if box is None and subgoal_range is not None:
             dims = env.observation_space["achieved_goal"].shape
             half = np.broadcast_to(np.asarray(subgoal_range, dtype=np.float64), dims)
-            centre = np.broadcast_to(np.asarray(0.0 if subgoal_centre is None else subgoal_centre, dtype=np.float64), dims)
+            given = np.zeros(dims) if subgoal_centre is None else np.asarray(subgoal_centre, dtype=np.float64)
+            centre = np.broadcast_to(given, dims)
             box, box_source = (centre - half, centre + half), "subgoal_range"
         if box is not None:
             return GoalScale(False, low=box[0], high=box[1], source=box_source)
