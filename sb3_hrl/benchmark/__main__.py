@@ -1,11 +1,11 @@
-"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,results,soak,explore,planner,refit} ...`` (``--help`` on each)."""
+"""Command line of the benchmarks: ``python -m sb3_hrl.benchmark {speed,learn,results,soak,explore,planner,refit,estimates} ...`` (``--help`` on each)."""
 
 from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
 
-from sb3_hrl.benchmark import explore, learn, planner, refit, results, soak, speed
+from sb3_hrl.benchmark import estimates, explore, learn, planner, refit, results, soak, speed
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -19,6 +19,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("explore", explore, "from a run's replay buffer: how well its low level reaches subgoals, how far it got in the maze"),
         ("planner", planner, "what a landmark model's planner chooses where its evaluation episode ends, against the walls"),
         ("refit", refit, "a GCMR run's dynamics-model rounds replayed on its saved buffer, under other model settings"),
+        ("estimates", estimates, "what each of GCMR's sample sizes keeps at smaller sizes, on a run's model and buffer"),
     ):
         sub = commands.add_parser(
             name, help=summary, description=module.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter

@@ -7,9 +7,15 @@ scripted gaits). The command rewinds the run's buffers to each round's step (``-
 ``--every`` env steps, by default the model's own ``dynamics_start_step`` and ``dynamics_train_freq``; the
 high level's buffer to the same share of its segments), fits one fresh ensemble warm-started round after round
 exactly as a run does (``sb3_hrl.gcmr.training_rows`` and ``train_round``), and records each round's health
-(``sb3_hrl.gcmr.HEALTH_COLUMNS``). ``--set KEY=VALUE``
-overrides a ``dynamics_kwargs`` key, so two calls compare settings on the same data. It writes ``<out>.csv``
-(one row per round) and ``<out>.json`` (command, settings, machine, summary).
+(``sb3_hrl.gcmr.HEALTH_COLUMNS``) and its wall time. ``--set KEY=VALUE`` overrides a ``dynamics_kwargs`` key, so two
+calls compare settings on the same data. A run that trains no model (ACLG's, say) is fitted with the defaults of
+``HierarchicalTD3``'s ``dynamics_kwargs``, which the GCMR presets keep. It writes ``<out>.csv`` (one row per round)
+and ``<out>.json`` (command, settings, machine, summary); ``--save-dynamics`` also keeps the last round's ensemble
+(its ``state_dict``), the model that ``python -m sb3_hrl.benchmark estimates`` reads.
+
+The rounds' times check the cost of the model's training on a full buffer: a round past ``max_samples`` rows trains
+on as many rows as every later one, so its wall time divided by the steps between rounds is the cost per env step
+that a run pays from then on (the summary's ``full_data_ms_per_env_step``).
 
 Example, the current defaults against the plain NLL under the reference's log-variance cap::
 
@@ -23,6 +29,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -38,9 +45,15 @@ from sb3_hrl.dynamics import DynamicsEnsemble
 from sb3_hrl.hier_td3 import HierarchicalTD3
 
 
-def refit_rounds(model: HierarchicalTD3, overrides: dict[str, Any], steps: list[int], seed: int) -> list[dict[str, float]]:
-    """Health rows of a fresh ensemble (the model's ``dynamics_kwargs`` with ``overrides``) fitted at each of
-    ``steps`` to the model's replay buffer as it was then."""
+ROUND_COLUMNS = (*gcmr.HEALTH_COLUMNS, "rows", "seconds")
+"""One row of ``<out>.csv``: the round's health, its training rows and its wall time."""
+
+
+def refit_rounds(
+    model: HierarchicalTD3, overrides: dict[str, Any], steps: list[int], seed: int
+) -> tuple[list[dict[str, float]], DynamicsEnsemble]:
+    """Rows (``ROUND_COLUMNS``) of a fresh ensemble (the model's ``dynamics_kwargs`` with ``overrides``) fitted at
+    each of ``steps`` to the model's replay buffer as it was then, and the ensemble after the last round."""
     buffers = model.replay_buffer
     low, high = buffers.low.ring, buffers.high.ring
     if low.full or high.full:
@@ -51,7 +64,8 @@ def refit_rounds(model: HierarchicalTD3, overrides: dict[str, Any], steps: list[
     model_kwargs = {k: v for k, v in kwargs.items() if k in gcmr.DYNAMICS_MODEL_KWARGS}
     with th.random.fork_rng(devices=[]):  # the initialisation is seeded without touching the caller's RNG
         th.manual_seed(seed)
-        ensemble = DynamicsEnsemble(model.dynamics.state_dim, model.dynamics.action_dim, **model_kwargs)
+        obs_dim, goal_dim, action_dim = model._dims
+        ensemble = DynamicsEnsemble(obs_dim + goal_dim, action_dim, **model_kwargs)
     generator = th.Generator().manual_seed(seed)
     history = []
     try:
@@ -60,17 +74,24 @@ def refit_rounds(model: HierarchicalTD3, overrides: dict[str, Any], steps: list[
             high.rewind(round(step * n_high / n_low))
             if not gcmr.can_train(buffers, settings, ensemble.holdout_fraction):
                 continue
+            started = time.perf_counter()
             rows = gcmr.training_rows(buffers, settings, ensemble.holdout_fraction, generator)
-            history.append(gcmr.health_row(step, gcmr.train_round(ensemble, rows, generator)))
+            fit = gcmr.train_round(ensemble, rows, generator)
+            seconds = time.perf_counter() - started
+            history.append({**gcmr.health_row(step, fit), "rows": fit.n_samples + fit.n_holdout, "seconds": seconds})
     finally:
         low.rewind(n_low)
         high.rewind(n_high)
-    return history
+    return history, ensemble
 
 
-def summarise(history: list[dict[str, float]]) -> dict[str, float]:
-    """The figures the model's health is judged on, over every round."""
+def summarise(history: list[dict[str, float]], every: int) -> dict[str, float | None]:
+    """The figures the model's health is judged on, over every round, and the cost of a round on the most rows any
+    round trained on (``None`` where fewer than two rounds reached it), per round and per env step."""
     calibration = [row["calibration"] for row in history]
+    most = max(row["rows"] for row in history)
+    full = [row["seconds"] for row in history if row["rows"] == most]
+    full_s = statistics.median(full) if len(full) >= 2 else None
     return {
         "rounds": len(history),
         "calibration_min": min(calibration),
@@ -79,6 +100,10 @@ def summarise(history: list[dict[str, float]]) -> dict[str, float]:
         "weight_norm_first": history[0]["weight_norm"],
         "weight_norm_last": history[-1]["weight_norm"],
         "holdout_mse_mean": sum(row["holdout_mse"] for row in history) / len(history),
+        "full_data_rows": most,
+        "full_data_rounds": len(full),
+        "full_data_round_s": full_s,
+        "full_data_ms_per_env_step": None if full_s is None else 1000 * full_s / every,
     }
 
 
@@ -88,6 +113,7 @@ def command_line(args: argparse.Namespace) -> str:
     words += [f"--every {args.every}"] if args.every is not None else []
     words += [f"--seed {args.seed}", f"--threads {args.threads}"]
     words += [f"--set {pair}" for pair in args.overrides] + [f"--out {args.out}"]
+    words += [f"--save-dynamics {args.save_dynamics}"] if args.save_dynamics is not None else []
     return " ".join(words)
 
 
@@ -102,6 +128,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE", help="Override a dynamics_kwargs key."
     )
     parser.add_argument("--out", type=Path, required=True, help="Output prefix: writes <out>.csv and <out>.json.")
+    parser.add_argument(
+        "--save-dynamics", type=Path, default=None, metavar="PATH", help="Also save the last round's ensemble (torch state_dict)."
+    )
 
 
 def main(args: argparse.Namespace) -> int:
@@ -113,8 +142,6 @@ def main(args: argparse.Namespace) -> int:
         raise SystemExit(f"--set {unknown}: not dynamics_kwargs keys; use {sorted(known)}.")
     try:
         model = HierarchicalTD3.load(args.model, device="cpu")
-        if not model.uses_dynamics:
-            raise ValueError(f"{args.model} trains no dynamics model (a GCMR preset does).")
         model.load_replay_buffer(args.replay_buffer)
     except (ValueError, FileNotFoundError) as error:
         raise SystemExit(f"error: {error}") from None
@@ -127,20 +154,23 @@ def main(args: argparse.Namespace) -> int:
         raise SystemExit(f"The buffer holds {len(model.replay_buffer.low.ring)} steps, fewer than --start {start}.")
     started, start_machine = time.time(), machine()
     try:
-        history = refit_rounds(model, overrides, steps, args.seed)
+        history, ensemble = refit_rounds(model, overrides, steps, args.seed)
     except ValueError as error:
         raise SystemExit(f"error: {error}") from None
     if not history:
         raise SystemExit("No round had enough rows to train on.")
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    lines = [",".join(gcmr.HEALTH_COLUMNS)] + [",".join(f"{row[c]:.6g}" for c in gcmr.HEALTH_COLUMNS) for row in history]
+    if args.save_dynamics is not None:
+        args.save_dynamics.parent.mkdir(parents=True, exist_ok=True)
+        th.save(ensemble.state_dict(), args.save_dynamics)
+    lines = [",".join(ROUND_COLUMNS)] + [",".join(f"{row[c]:.6g}" for c in ROUND_COLUMNS) for row in history]
     args.out.with_suffix(".csv").write_text("\n".join(lines) + "\n")
     report = {
         "command": command_line(args),
         "dynamics_kwargs": {**model.dynamics_kwargs, **overrides},
         "wall_s": time.time() - started,
         "machine": {**start_machine, "load_average_end": os.getloadavg()},
-        "summary": summarise(history),
+        "summary": summarise(history, every),
     }
     args.out.with_suffix(".json").write_text(json.dumps(report, indent=2, default=str) + "\n")
     print(health_table(history))

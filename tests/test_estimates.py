@@ -1,0 +1,92 @@
+"""``python -m sb3_hrl.benchmark estimates``: GCMR's terms at reduced sample sizes against their full size."""
+
+import argparse
+import json
+import warnings
+from pathlib import Path
+
+import pytest
+import torch
+
+from sb3_hrl import HierarchicalTD3
+from sb3_hrl.benchmark import estimates
+from sb3_hrl.benchmark.__main__ import main
+
+
+def test_the_noise_ratio_is_the_variance_a_smaller_sample_adds_over_the_minibatch_variance() -> None:
+    """An estimator whose draw at size s is the batch's mean plus noise of variance 1/s per dimension, on batches whose
+    means spread with variance 1: the ratio is (1/s + 1/(16 R)) / (1 + 1/(16 R)), R reference draws at size 16."""
+    generator = torch.Generator().manual_seed(0)
+    dim, reference_draws = 4000, 4
+    batches = [torch.randn(dim, generator=generator) for _ in range(12)]
+
+    def estimate(size: int, mean: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
+        return {"g": mean + torch.randn(dim, generator=generator) / size**0.5}, {"size": float(size)}
+
+    table = estimates.compare(estimate, [1, 4, 16], 16, batches, draws=2, reference_draws=reference_draws)
+    floor = 1 / (16 * reference_draws)
+    for size in (1, 4, 16):
+        expected = (1 / size + floor) / (1 + floor)
+        assert table[str(size)]["g_noise_ratio"] == pytest.approx(expected, rel=0.15)
+        assert table[str(size)]["size_ratio"] == pytest.approx(size / 16)
+    assert table["1"]["g_cosine"] < table["4"]["g_cosine"] < table["16"]["g_cosine"]
+
+
+def test_the_window_cosine_grows_with_the_gradients_a_window_accumulates() -> None:
+    generator = torch.Generator().manual_seed(1)
+    signal = torch.randn(2000, generator=generator)
+    gradients = [signal + 3 * torch.randn(2000, generator=generator) for _ in range(20)]
+    table = estimates.frequency_table(gradients, 10)
+    assert list(table) == ["10", "25", "50"]  # 5, 2 and 1 planning updates in a window of 50 actor updates
+    assert table["10"] > table["25"] > table["50"]
+
+
+@pytest.mark.parametrize(("parse", "text"), [(estimates.parse_rows, "10x0"), (estimates.parse_rows, "10"), (estimates.parse_counts, "2,0")])
+def test_bad_sizes_are_named(parse, text: str) -> None:
+    with pytest.raises(argparse.ArgumentTypeError, match=text):
+        parse(text)
+
+
+@pytest.fixture(scope="module")
+def aclg_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path]:
+    """A short ACLG run on PointMazeU-v0 and a dynamics model refit to its buffer."""
+    folder = tmp_path_factory.mktemp("aclg_run")
+    model = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", method="aclg", learning_starts=50, seed=0)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "landmark_start_step")  # the landmark graph is not what is studied
+        model.learn(300)
+    model.save(folder / "model.zip")
+    model.save_replay_buffer(folder / "buffer.pkl")
+    argv = ["refit", "--model", str(folder / "model.zip"), "--replay-buffer", str(folder / "buffer.pkl"), "--start", "200"]
+    assert main([*argv, "--every", "100", "--out", str(folder / "refit"), "--save-dynamics", str(folder / "dynamics.pt")]) == 0
+    return folder / "model.zip", folder / "buffer.pkl", folder / "dynamics.pt"
+
+
+def test_estimates_compares_every_term_on_an_aclg_run(aclg_run, tmp_path: Path, capsys) -> None:
+    model_zip, buffer, dynamics = aclg_run
+    argv = ["estimates", "--env", "PointMazeU-v0", "--model", str(model_zip), "--replay-buffer", str(buffer), "--dynamics", str(dynamics)]
+    argv += ["--probes", "1,16", "--planning-rows", "10x10,1x1", "--candidates", "10,2", "--batches", "2", "--draws", "1"]
+    argv += ["--reference-draws", "1", "--critic-steps", "2", "--seeds", "1", "--out", str(tmp_path / "estimates")]
+    assert main(argv) == 0
+    report = json.loads((tmp_path / "estimates.json").read_text())
+    penalty = report["penalty"]["table"]
+    assert report["step"] == 300 and report["penalty"]["full"] == 16
+    assert penalty["1"]["reward_lipschitz_ratio"] <= 1.0  # L_r is a maximum: fewer probes never find a larger one
+    if penalty["1"]["penalty_gradient_noise_ratio"] is None:  # a critic under its bound: the TD gradient alone, no noise
+        assert penalty["1"]["critic_gradient_noise_ratio"] == 0.0
+    else:
+        assert penalty["1"]["critic_gradient_noise_ratio"] > 0
+    assert set(report["planning"]["table"]) == {"(10, 10)", "(1, 1)"} and report["planning"]["rows_per_state"]["(1, 1)"] == 1
+    critic = report["critic_updates"]["table"]
+    assert list(critic) == list(estimates.CRITIC_VARIANTS)
+    assert critic["1 update, no penalty"]["drift"] > 0  # two steps of training moved the critic
+    assert report["correction"]["table"]["10"]["distance_to_full"] >= 0
+    out = capsys.readouterr().out
+    assert "| probes | L_r ratio |" in out and "| schedule | TD error |" in out
+
+
+def test_estimates_needs_a_gcmr_method(aclg_run, tmp_path: Path) -> None:
+    model_zip, buffer, dynamics = aclg_run
+    with pytest.raises(SystemExit):
+        main(["estimates", "--env", "PointMazeU-v0", "--method", "aclg", "--model", str(model_zip), "--replay-buffer", str(buffer),
+              "--dynamics", str(dynamics), "--out", str(tmp_path / "x")])
