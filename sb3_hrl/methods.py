@@ -40,6 +40,20 @@ GCMR = {
     "rollout_planning_freq": 10,
 }
 
+# GCMR's sample sizes cut to what its estimates need (docs/methods/gcmr.md, "What each sample size keeps", from
+# `python -m sb3_hrl.benchmark estimates` and `refit` on an AntMazeU-v0 run at 100k steps): 2 penalty probes per
+# state on one critic update per step, one goal and one subgoal per state in the planning term, 4 correction
+# candidates, and at most 250 Adam steps per dynamics-model round.
+GCMR_FAST = {
+    "gradient_penalty_probes": 2,
+    "critic_updates_per_step": 1,
+    "gradient_penalty_freq": 1,
+    "rollout_planning_goals": 1,
+    "rollout_planning_subgoals": 1,
+    "n_correction_candidates": 4,
+    "dynamics_kwargs": {"max_updates": 250},
+}
+
 # Where the authors' code differs from the defaults (reference section 1.3 and 2), for the control preset: the
 # segment model with the code's training (plain NLL, log-variance cap 0.5) and one-sided sampling, the target networks moved after every critic
 # update, the penalty's bound divided by its 2048 probes, Huber TD losses with critic weight decay 1e-4, and the
@@ -123,6 +137,14 @@ METHODS: dict[str, Method] = {
         "gradient penalty and one-step rollout planning.",
         ("core", "adjacency", "landmarks", "gcmr"),
         {"landmark_loss": "aclg", **GCMR},
+    ),
+    "aclg_gcmr_fast": Method(
+        "ACLG+GCMR (fast)",
+        "ACLG + GCMR with its sample sizes cut to what its estimates need: 2 penalty probes per state on one critic\n"
+        "update per step, 1 goal x 1 subgoal per state in the planning term, 4 correction candidates, and at most 250\n"
+        "Adam steps per dynamics-model round.",
+        ("core", "adjacency", "landmarks", "gcmr"),
+        {"landmark_loss": "aclg", **GCMR, **GCMR_FAST},
     ),
     "aclg_gcmr_reference": Method(
         "ACLG+GCMR (reference code)",

@@ -40,6 +40,7 @@ PRESETS: dict[str, str] = {
     "gcmr": "gcmr",
     "aclg_gcmr": "aclg_gcmr",
     "aclg_gcmr_bf16": "aclg_gcmr",
+    "aclg_gcmr_fast": "aclg_gcmr_fast",
     "aclg_gcmr_reference": "aclg_gcmr_reference",
     "hier_td3": "aclg_gcmr",
 }

@@ -23,7 +23,9 @@ def test_the_noise_ratio_is_the_variance_a_smaller_sample_adds_over_the_minibatc
     def estimate(size: int, mean: torch.Tensor) -> tuple[dict[str, torch.Tensor], dict[str, float]]:
         return {"g": mean + torch.randn(dim, generator=generator) / size**0.5}, {"size": float(size)}
 
-    table = estimates.compare(estimate, [1, 4, 16], 16, batches, draws=2, reference_draws=reference_draws)
+    result = estimates.compare(estimate, [1, 4, 16], 16, batches, draws=2, reference_draws=reference_draws)
+    table = result["sizes"]
+    assert result["full_size"] == {"size_batch_cv": 0.0}  # the same scalar on every batch
     floor = 1 / (16 * reference_draws)
     for size in (1, 4, 16):
         expected = (1 / size + floor) / (1 + floor)
@@ -76,11 +78,16 @@ def test_estimates_compares_every_term_on_an_aclg_run(aclg_run, tmp_path: Path, 
         assert penalty["1"]["critic_gradient_noise_ratio"] == 0.0
     else:
         assert penalty["1"]["critic_gradient_noise_ratio"] > 0
-    assert set(report["planning"]["table"]) == {"(10, 10)", "(1, 1)"} and report["planning"]["rows_per_state"]["(1, 1)"] == 1
+    planning = report["planning"]["table"]
+    assert set(planning) == {"(10, 10)", "(1, 1)"} and report["planning"]["rows_per_state"]["(1, 1)"] == 1
+    # the actor's own gradient dilutes the planning term's sampling noise in the update
+    assert planning["(1, 1)"]["actor_gradient_noise_ratio"] < planning["(1, 1)"]["planning_gradient_noise_ratio"]
     critic = report["critic_updates"]["table"]
     assert list(critic) == list(estimates.CRITIC_VARIANTS)
     assert critic["1 update, no penalty"]["drift"] > 0  # two steps of training moved the critic
-    assert report["correction"]["table"]["10"]["distance_to_full"] >= 0
+    correction = report["correction"]["table"]
+    assert correction["10"]["distance_to_full"] >= 0
+    assert correction["10"]["gain_kept"] == pytest.approx(1.0, abs=0.5)  # another draw of the full size
     out = capsys.readouterr().out
     assert "| probes | L_r ratio |" in out and "| schedule | TD error |" in out
 

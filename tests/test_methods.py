@@ -28,6 +28,7 @@ MARKERS = {
     "aclg": dict(correction="hiro", landmark_loss="aclg", rollout_planning_coef=0.0),
     "gcmr": dict(correction="model", landmark_loss=None, soft_relabel_norm="batch"),
     "aclg_gcmr": dict(correction="model", landmark_loss="aclg"),
+    "aclg_gcmr_fast": dict(correction="model", landmark_loss="aclg", critic_updates_per_step=1, gradient_penalty_probes=2),
     "aclg_gcmr_reference": dict(correction="model", landmark_loss="aclg", critic_loss="huber", target_update="critic"),
 }
 # Start steps moved early and small sizes, so that every component of a method trains within 300 steps.

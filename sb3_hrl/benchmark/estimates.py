@@ -11,8 +11,9 @@ size on the same fixed batches:
 
 - ``penalty``: the bound's L_r, the penalty and its gradient in the low-level critic (alone, and with the TD loss's,
   as the critic's update sees it) at each ``--probes``;
-- ``planning``: the planning gradient in the low-level actor at each ``--planning-rows`` (goals x subgoals per
-  state), and the gradient that a window of 50 actor updates accumulates at a lower ``rollout_planning_freq``;
+- ``planning``: the planning gradient in the low-level actor (alone, and with the actor's own gradient, as the
+  actor's update sees it) at each ``--planning-rows`` (goals x subgoals per state), and the gradient that a window of
+  50 actor updates accumulates at a lower ``rollout_planning_freq``;
 - ``critic_updates``: ``--critic-steps`` env steps of low-level training from the run's weights with 5, 2 or 1 critic
   updates per step (the penalty once per step in each, and a control without it), then the TD error, the critic's
   drift and the penalty on held-out rows;
@@ -22,7 +23,8 @@ A gradient estimate is judged by the variance a smaller sample adds to it. ``noi
 distance of the reduced estimate from the full size's (the mean of ``--reference-draws`` draws on the same batch)
 over the mean squared distance between the full size's estimates of different batches, the variance that
 minibatch sampling already puts into every update: at 1 the reduction doubles the term's variance, as halving
-its batch would. Scalars are given as the median ratio to the full size's. It writes ``<out>.json`` (command,
+its batch would. Scalars are given as the median ratio to the full size's, beside the full size's own
+coefficient of variation from batch to batch. It writes ``<out>.json`` (command,
 settings, machine, every table) and prints the tables.
 """
 
@@ -47,6 +49,7 @@ from sb3_hrl.buffers import SegmentBatch, StepBatch
 from sb3_hrl.hier_td3 import HierarchicalTD3
 from sb3_hrl.hier_td3.hier_td3 import CRITIC_LOSSES
 from sb3_hrl.methods import METHODS
+from sb3_hrl.relabel import CORRECTIONS, RelabelContext, hiro_action_log_likelihood, soft_relabel
 
 Estimator = Callable[[Any, Any], tuple[dict[str, th.Tensor], dict[str, float]]]
 """(size, batch) -> (named flat gradients, named scalars): one draw of a term at one sample size."""
@@ -57,6 +60,8 @@ CRITIC_VARIANTS: dict[str, dict[str, float]] = {
     "5 updates, penalty on the 5th": {"critic_updates_per_step": 5, "gradient_penalty_freq": 5},
     "2 updates, penalty on the 2nd": {"critic_updates_per_step": 2, "gradient_penalty_freq": 2},
     "1 update, penalty on it": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1},
+    "1 update, penalty on it, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_probes": 2},
+    "1 update, penalty on it, 1 probe": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_probes": 1},
     "1 update, no penalty": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_coef": 0.0},
 }
 """The low level's critic schedules compared (the first is the paper's; the last is ACLG's, the control)."""
@@ -90,9 +95,10 @@ def cosine(a: th.Tensor, b: th.Tensor) -> float:
 
 def compare(
     estimate: Estimator, sizes: Iterable[Any], full: Any, batches: list[Any], draws: int, reference_draws: int
-) -> dict[str, dict[str, float]]:
+) -> dict[str, dict[str, Any]]:
     """Each size's estimates against the full size's on the same batches (see the module's ``noise_ratio``; ``None``
-    where the full size's estimate is the same on every batch).
+    where the full size's estimate is the same on every batch), and the full size's batch-to-batch coefficient of
+    variation of each scalar (``<name>_batch_cv``), the spread against which a smaller size's bias is judged.
 
     Per batch, the reference is the mean of ``reference_draws`` full-size draws, independent of the ``draws``
     evaluated (the full size is evaluated too, so its row is the noise floor of one draw).
@@ -102,12 +108,15 @@ def compare(
     cosines: dict[str, dict[str, list[float]]] = {str(s): {} for s in sizes}
     ratios: dict[str, dict[str, list[float]]] = {str(s): {} for s in sizes}
     means: dict[str, list[th.Tensor]] = {}
+    scalar_means: dict[str, list[float]] = {}
     for batch in batches:
         reference = [estimate(full, batch) for _ in range(reference_draws)]
         mean = {name: th.stack([g[name] for g, _ in reference]).mean(0) for name in reference[0][0]}
         scalar = {name: statistics.fmean(s[name] for _, s in reference) for name in reference[0][1]}
         for name, vector in mean.items():
             means.setdefault(name, []).append(vector)
+        for name, value in scalar.items():
+            scalar_means.setdefault(name, []).append(value)
         for size in sizes:
             for _ in range(draws):
                 gradients, scalars = estimate(size, batch)
@@ -127,7 +136,8 @@ def compare(
         for name, values in ratios[str(size)].items():
             row[f"{name}_ratio"] = statistics.median(values)
         table[str(size)] = row
-    return table
+    spread_of_scalars = {f"{name}_batch_cv": statistics.stdev(v) / abs(statistics.fmean(v)) for name, v in scalar_means.items() if statistics.fmean(v)}
+    return {"sizes": table, "full_size": spread_of_scalars}
 
 
 def batch_variance(vectors: list[th.Tensor]) -> float:
@@ -169,23 +179,29 @@ def penalty_study(model: HierarchicalTD3, probes: list[int], batches: list[StepB
         table = compare(estimate, probes, full, batches, draws, reference_draws)
     finally:
         model.gradient_penalty_probes = full
-    return {"full": full, "rows_per_state": {str(p): p for p in probes}, "table": table}
+    return {"full": full, "table": table["sizes"], "full_size": table["full_size"]}
 
 
 def planning_study(
-    model: HierarchicalTD3, rows: list[tuple[int, int]], batches: list[SegmentBatch], draws: int, reference_draws: int
+    model: HierarchicalTD3,
+    rows: list[tuple[int, int]],
+    batches: list[tuple[SegmentBatch, StepBatch]],
+    draws: int,
+    reference_draws: int,
 ) -> dict[str, Any]:
-    """The planning gradient at each (goals, subgoals) per state against the model's, and at lower frequencies."""
+    """The planning gradient at each (goals, subgoals) per state against the model's, alone and added to the actor's
+    own gradient on a low-level batch (the actor's update), and at lower frequencies."""
     params = list(model.policy.low.actor.parameters())
     full = (model.rollout_planning_goals, model.rollout_planning_subgoals)
+    actor = {id(high): actor_gradient(model, low) for high, low in batches}
 
-    def estimate(size: tuple[int, int], batch: SegmentBatch) -> tuple[dict[str, th.Tensor], dict[str, float]]:
+    def estimate(size: tuple[int, int], pair: tuple[SegmentBatch, StepBatch]) -> tuple[dict[str, th.Tensor], dict[str, float]]:
         for p in params:
             p.grad = None
         loss = gcmr.planning_gradient(
             model.policy,
             model.dynamics,
-            batch,
+            pair[0],
             params,
             model._generator,
             coef=model.rollout_planning_coef,
@@ -199,26 +215,26 @@ def planning_study(
         gradient = th.cat([p.grad.reshape(-1) for p in params])
         for p in params:
             p.grad = None
-        return {"planning_gradient": gradient}, {"loss": float(loss)}
+        return {"planning_gradient": gradient, "actor_gradient": actor[id(pair[0])] + gradient}, {"loss": float(loss)}
 
     table = compare(estimate, rows, full, batches, draws, reference_draws)
-    full_gradients = [estimate(full, batch)[0]["planning_gradient"] for batch in batches]
-    actor = [actor_gradient_norm(model, batch) for batch in low_batches(model, len(batches), model._generator)]
-    ratio = statistics.median(float(g.norm()) for g in full_gradients) / statistics.median(actor)
+    full_gradients = [estimate(full, pair)[0]["planning_gradient"] for pair in batches]
+    ratio = statistics.median(float(g.norm()) for g in full_gradients) / statistics.median(float(g.norm()) for g in actor.values())
     return {
         "full": list(full),
         "rows_per_state": {str(r): r[0] * r[1] for r in rows},
-        "table": table,
+        "table": table["sizes"],
+        "full_size": table["full_size"],
         "frequency": frequency_table(full_gradients, model.rollout_planning_freq),
         "planning_to_actor_gradient_norm": ratio,
     }
 
 
-def actor_gradient_norm(model: HierarchicalTD3, batch: StepBatch) -> float:
-    """Norm of the low-level actor's own gradient (-Q1) on a batch, the scale the planning term is added to."""
+def actor_gradient(model: HierarchicalTD3, batch: StepBatch) -> th.Tensor:
+    """The low-level actor's own gradient (-Q1) on a batch, to which the planning term's is added."""
     low = model.policy.low
     inputs = model._low_inputs(batch)
-    return float(flat_grad(-low.critic.q1(inputs, low.actor(inputs)).mean(), list(low.actor.parameters())).norm())
+    return flat_grad(-low.critic.q1(inputs, low.actor(inputs)).mean(), list(low.actor.parameters()))
 
 
 def frequency_table(gradients: list[th.Tensor], freq: int) -> dict[str, float]:
@@ -242,7 +258,8 @@ def critic_study(
 ) -> dict[str, Any]:
     """Low-level training from the run's weights under each of ``CRITIC_VARIANTS``, then the TD error, the drift of
     Q1 and the penalty (16 probes, the same draws for every variant) on held-out batches."""
-    saved = {key: getattr(model, key) for key in ("critic_updates_per_step", "gradient_penalty_freq", "gradient_penalty_coef", "rollout_planning_coef")}
+    keys = ("critic_updates_per_step", "gradient_penalty_freq", "gradient_penalty_coef", "gradient_penalty_probes", "rollout_planning_coef")
+    saved = {key: getattr(model, key) for key in keys}
     before = held_q(model, held)
     table: dict[str, dict[str, float]] = {}
     try:
@@ -306,25 +323,52 @@ def held_metrics(model: HierarchicalTD3, held: list[StepBatch], before: th.Tenso
 
 
 def correction_study(model: HierarchicalTD3, candidates: list[int], batches: list[SegmentBatch], draws: int) -> dict[str, Any]:
-    """The soft-relabelled subgoals at each number of Gaussian candidates against ``n_correction_candidates``: their
-    mean distance from a full-size draw's (the full size's own row is the distance between two of its draws)."""
+    """The correction at each number of Gaussian candidates against ``n_correction_candidates``.
+
+    Its aim is the subgoal under which the current low level best explains the stored actions, so each choice is
+    judged by that log-likelihood on the stored states (HIRO's score, deterministic, so every size is judged
+    alike): ``gain_kept`` is the mean gain over the stored subgoal's score at a size, over the full size's (its own
+    row: another draw's). ``distance_to_full`` is the mean distance of the soft-relabelled subgoals (what the critic
+    is trained on) from a full-size draw's, ``shift`` their mean move.
+    """
     full = model.n_correction_candidates
-    table: dict[str, dict[str, float]] = {}
+    correct = CORRECTIONS[model.correction]
+    table: dict[str, dict[str, float | None]] = {}
+
+    def relabel(n: int, batch: SegmentBatch) -> tuple[th.Tensor, th.Tensor]:
+        model.n_correction_candidates = n
+        context = model.relabel_context()
+        with th.no_grad(), model._gcmr_autocast():
+            choice = correct(batch, context).float()
+            gain = score(batch, choice, context) - score(batch, batch.subgoal, context)
+        softened = soft_relabel(batch.subgoal, choice, model.soft_relabel_shift, model.subgoal_scheme, model.soft_relabel_norm)
+        return softened, gain
+
     try:
         for n in candidates:
-            distances, kept = [], []
+            distances, shifts, gains, full_gains = [], [], [], []
             for batch in batches:
                 for _ in range(draws):
-                    model.n_correction_candidates = full
-                    reference, _ = model._relabel(batch)
-                    model.n_correction_candidates = n
-                    subgoal, _ = model._relabel(batch)
+                    reference, full_gain = relabel(full, batch)
+                    subgoal, gain = relabel(n, batch)
                     distances.append(float(th.linalg.vector_norm(subgoal - reference, dim=-1).mean()))
-                    kept.append(float(th.linalg.vector_norm(subgoal - batch.subgoal, dim=-1).mean()))
-            table[str(n)] = {"distance_to_full": statistics.fmean(distances), "shift": statistics.fmean(kept)}
+                    shifts.append(float(th.linalg.vector_norm(subgoal - batch.subgoal, dim=-1).mean()))
+                    gains.append(float(gain.mean()))
+                    full_gains.append(float(full_gain.mean()))
+            full_gain = statistics.fmean(full_gains)
+            table[str(n)] = {
+                "gain_kept": statistics.fmean(gains) / full_gain if full_gain else None,
+                "distance_to_full": statistics.fmean(distances),
+                "shift": statistics.fmean(shifts),
+            }
     finally:
         model.n_correction_candidates = full
     return {"full": full, "table": table}
+
+
+def score(batch: SegmentBatch, subgoal: th.Tensor, context: RelabelContext) -> th.Tensor:
+    """HIRO's log-likelihood of the stored actions under ``subgoal``, per segment."""
+    return hiro_action_log_likelihood(batch, subgoal[:, None, :], context)[:, 0].float()
 
 
 def parse_rows(text: str) -> list[tuple[int, int]]:
@@ -353,6 +397,10 @@ def number(value: float | None, digits: int = 3) -> str:
     return "-" if value is None else f"{value:.{digits}f}"
 
 
+def spread(full_size: dict[str, float]) -> str:
+    return ", ".join(f"{name.removesuffix('_batch_cv')} {value:.3f}" for name, value in full_size.items())
+
+
 def format_tables(report: dict[str, Any]) -> str:
     """The report's tables as Markdown."""
     lines = []
@@ -364,17 +412,21 @@ def format_tables(report: dict[str, Any]) -> str:
         lines.append(
             f"| {size} | {number(row.get('reward_lipschitz_ratio'))} | {number(row.get('penalty_ratio'))} | "
             f"{number(row['penalty_gradient_noise_ratio'])} / {row['penalty_gradient_cosine']:.3f} | "
-            f"{number(row['critic_gradient_noise_ratio'])} / {row['critic_gradient_cosine']:.3f} |"
+            f"{number(row['critic_gradient_noise_ratio'], 4)} / {row['critic_gradient_cosine']:.4f} |"
         )
+    lines += ["", f"Full size, batch-to-batch coefficient of variation: {spread(penalty['full_size'])}"]
     planning = report["planning"]
     lines += ["", f"Planning, goals x subgoals per state (full: {planning['full'][0]}x{planning['full'][1]})", ""]
-    lines += ["| rows per state | loss ratio | gradient noise ratio | gradient cosine |", "|---|---|---|---|"]
+    lines += ["| goals x subgoals (rows per state) | loss ratio | planning gradient noise ratio / cosine | actor gradient noise ratio / cosine |"]
+    lines += ["|---|---|---|---|"]
     for size, row in planning["table"].items():
-        rows = planning["rows_per_state"][size]
+        goals, subgoals = size.strip("()").split(", ")
         lines.append(
-            f"| {size} ({rows}) | {number(row.get('loss_ratio'))} | {number(row['planning_gradient_noise_ratio'])} | "
-            f"{row['planning_gradient_cosine']:.3f} |"
+            f"| {goals}x{subgoals} ({planning['rows_per_state'][size]}) | {number(row.get('loss_ratio'))} | "
+            f"{number(row['planning_gradient_noise_ratio'])} / {row['planning_gradient_cosine']:.3f} | "
+            f"{number(row['actor_gradient_noise_ratio'], 4)} / {row['actor_gradient_cosine']:.4f} |"
         )
+    lines += [f"Full size, batch-to-batch coefficient of variation: {spread(planning['full_size'])}"]
     frequency = ", ".join(f"every {k}: {v:.3f}" for k, v in planning["frequency"].items())
     lines += ["", f"Planning gradient of a {PLANNING_WINDOW}-update window, cosine to the expected one: {frequency}"]
     lines += [f"Planning gradient norm / the actor's own: {planning['planning_to_actor_gradient_norm']:.3g}"]
@@ -388,9 +440,9 @@ def format_tables(report: dict[str, Any]) -> str:
         )
     correction = report["correction"]
     lines += ["", f"Model-based correction, Gaussian candidates (full: {correction['full']})", ""]
-    lines += ["| candidates | distance to a full-size draw | mean shift |", "|---|---|---|"]
+    lines += ["| candidates | likelihood gain kept | distance to a full-size draw | mean shift |", "|---|---|---|---|"]
     for size, row in correction["table"].items():
-        lines.append(f"| {size} | {row['distance_to_full']:.4f} | {row['shift']:.4f} |")
+        lines.append(f"| {size} | {number(row['gain_kept'])} | {row['distance_to_full']:.4f} | {row['shift']:.4f} |")
     return "\n".join(lines)
 
 
@@ -439,7 +491,8 @@ def main(args: argparse.Namespace) -> int:
     model._generator.manual_seed(args.seed)
     report: dict[str, Any] = {"command": command_line(args), "step": model.num_timesteps}
     report["penalty"] = penalty_study(model, args.probes, low_batches(model, args.batches, generator), args.draws, args.reference_draws)
-    report["planning"] = planning_study(model, args.planning_rows, high_batches(model, args.batches, generator), args.draws, args.reference_draws)
+    pairs = list(zip(high_batches(model, args.batches, generator), low_batches(model, args.batches, generator)))
+    report["planning"] = planning_study(model, args.planning_rows, pairs, args.draws, args.reference_draws)
     held = low_batches(model, 4, generator)
     report["critic_updates"] = critic_study(model, args.model, args.critic_steps, args.seeds, held, args.seed)
     report["correction"] = correction_study(model, args.candidates, high_batches(model, args.batches, generator), args.draws)

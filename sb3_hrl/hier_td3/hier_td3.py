@@ -923,11 +923,9 @@ class HierarchicalTD3(TD3):
         if update_actor:
             self._low_actor_update(minibatch, stats)
 
-    def _relabel(self, batch: SegmentBatch) -> tuple[th.Tensor, dict[str, float]]:
-        """The subgoal to replay each segment with: the correction's choice, softened when configured."""
-        if self.correction == "none":
-            return batch.subgoal, {}
-        context = RelabelContext(
+    def relabel_context(self) -> RelabelContext:
+        """What the correction uses besides the batch: the scheme, the current low-level policy, the model."""
+        return RelabelContext(
             self.subgoal_scheme,
             self.policy.low_action,
             self._generator,
@@ -935,6 +933,12 @@ class HierarchicalTD3(TD3):
             getattr(self, "dynamics", None),
             self.model_correction_rho,
         )
+
+    def _relabel(self, batch: SegmentBatch) -> tuple[th.Tensor, dict[str, float]]:
+        """The subgoal to replay each segment with: the correction's choice, softened when configured."""
+        if self.correction == "none":
+            return batch.subgoal, {}
+        context = self.relabel_context()
         with th.no_grad():
             try:
                 with self._gcmr_autocast():
