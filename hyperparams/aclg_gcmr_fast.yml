@@ -1,6 +1,6 @@
-# ACLG + GCMR with its sample sizes cut to what its estimates need: 2 penalty probes per state on one critic
-# update per step, 1 goal x 1 subgoal per state in the planning term, 4 correction candidates, and at most 250
-# Adam steps per dynamics-model round.
+# ACLG + GCMR with its sample sizes cut to what its estimates need: one critic update per step with 2 penalty
+# probes per state on every 2nd, 1 goal x 1 subgoal per state in the planning term, 4 correction candidates,
+# and at most 250 Adam steps per dynamics-model round.
 # Select with: python -m rl_zoo3.train --algo hier_td3 --env AntMazeU-v0 -conf hyperparams/aclg_gcmr_fast.yml
 # Per-task values: sb3_hrl/envs/tasks.py (TASKS, STOCK_FAMILIES) and the scale rules of sb3_hrl/envs/scale.py;
 # per-method values: sb3_hrl/methods.py (METHODS).
@@ -59,7 +59,7 @@ PointMazeU-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -118,7 +118,7 @@ AntMazeU-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -177,7 +177,7 @@ AntMazeUDense-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -236,7 +236,7 @@ AntMazeW-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -294,7 +294,7 @@ AntMazeBottleneck-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -353,7 +353,7 @@ AntMazeLargeU-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -412,7 +412,7 @@ AntMazeStochasticU-v0:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -472,7 +472,7 @@ Reacher3D-v0:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -534,7 +534,7 @@ PusherGoal-v0:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -594,7 +594,7 @@ FetchPushGoal-v0:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -654,7 +654,7 @@ FetchPickAndPlaceGoal-v0:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -713,7 +713,7 @@ PointMaze_UMaze-v3:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -772,7 +772,7 @@ PointMaze_Medium-v3:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -831,7 +831,7 @@ PointMaze_Large-v3:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -890,7 +890,7 @@ AntMaze_UMaze-v5:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -949,7 +949,7 @@ AntMaze_Medium-v5:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -1008,7 +1008,7 @@ AntMaze_Large-v5:
   gcmr_start_step: 20000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -1069,7 +1069,7 @@ FetchReach-v4:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -1130,7 +1130,7 @@ FetchPush-v4:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2
@@ -1191,7 +1191,7 @@ FetchPickAndPlace-v4:
   gcmr_start_step: 10000
   landmark_loss: 'aclg'
   soft_relabel_norm: 'batch'
-  gradient_penalty_freq: 1
+  gradient_penalty_freq: 2
   critic_updates_per_step: 1
   rollout_planning_freq: 10
   gradient_penalty_probes: 2

@@ -42,12 +42,12 @@ GCMR = {
 
 # GCMR's sample sizes cut to what its estimates need (docs/methods/gcmr.md, "What each sample size keeps", from
 # `python -m sb3_hrl.benchmark estimates` and `refit` on an AntMazeU-v0 run at 100k steps): 2 penalty probes per
-# state on one critic update per step, one goal and one subgoal per state in the planning term, 4 correction
-# candidates, and at most 250 Adam steps per dynamics-model round.
+# state on every 2nd of one critic update per step, one goal and one subgoal per state in the planning term, 4
+# correction candidates, and at most 250 Adam steps per dynamics-model round.
 GCMR_FAST = {
     "gradient_penalty_probes": 2,
     "critic_updates_per_step": 1,
-    "gradient_penalty_freq": 1,
+    "gradient_penalty_freq": 2,
     "rollout_planning_goals": 1,
     "rollout_planning_subgoals": 1,
     "n_correction_candidates": 4,
@@ -140,9 +140,9 @@ METHODS: dict[str, Method] = {
     ),
     "aclg_gcmr_fast": Method(
         "ACLG+GCMR (fast)",
-        "ACLG + GCMR with its sample sizes cut to what its estimates need: 2 penalty probes per state on one critic\n"
-        "update per step, 1 goal x 1 subgoal per state in the planning term, 4 correction candidates, and at most 250\n"
-        "Adam steps per dynamics-model round.",
+        "ACLG + GCMR with its sample sizes cut to what its estimates need: one critic update per step with 2 penalty\n"
+        "probes per state on every 2nd, 1 goal x 1 subgoal per state in the planning term, 4 correction candidates,\n"
+        "and at most 250 Adam steps per dynamics-model round.",
         ("core", "adjacency", "landmarks", "gcmr"),
         {"landmark_loss": "aclg", **GCMR, **GCMR_FAST},
     ),
@@ -257,7 +257,7 @@ def method_kwargs(method: str, env: Any, **overrides: Any) -> dict[str, Any]:
     that the zoo derives for it.
 
     :param method: A key of :data:`METHODS`: ``"hiro"``, ``"hrac"``, ``"higl"``, ``"aclg"``, ``"gcmr"``,
-        ``"aclg_gcmr"`` or ``"aclg_gcmr_reference"``.
+        ``"aclg_gcmr"``, ``"aclg_gcmr_fast"`` or ``"aclg_gcmr_reference"``.
     :param env: The env: an id, a gymnasium env or an SB3 VecEnv.
     :param overrides: Constructor arguments that replace the method's values.
     :return: Keyword arguments of ``HierarchicalTD3`` (without ``policy`` and ``env``).

@@ -25,7 +25,10 @@ EXPECTED = {
     "aclg_bf16": dict(landmark_loss="aclg", correction="hiro", landmark_precision="bfloat16"),
     "gcmr": dict(adjacency_coef=0.0, landmark_loss=None, **GCMR_ON),
     "aclg_gcmr": dict(landmark_loss="aclg", **GCMR_ON),
-    "aclg_gcmr_fast": dict(landmark_loss="aclg", correction="model", soft_relabel_norm="batch", critic_updates_per_step=1, gradient_penalty_freq=1),
+    "aclg_gcmr_fast": dict(
+        landmark_loss="aclg", correction="model", soft_relabel_norm="batch", critic_updates_per_step=1, gradient_penalty_freq=2,
+        gradient_penalty_probes=2, rollout_planning_goals=1, rollout_planning_subgoals=1, n_correction_candidates=4,
+    ),
     "aclg_gcmr_bf16": dict(landmark_loss="aclg", gcmr_precision="bfloat16", landmark_precision="bfloat16", **GCMR_ON),
     "aclg_gcmr_reference": dict(
         landmark_loss="aclg", target_update="critic", critic_loss="huber", critic_weight_decay=1e-4, policy_delay=5, **GCMR_ON

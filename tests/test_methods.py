@@ -15,6 +15,7 @@ from sb3_hrl import METHODS, HierarchicalTD3, method_kwargs
 from sb3_hrl.envs import ALL_TASKS, STOCK_TASKS, TASKS
 from sb3_hrl.envs.scale import fetch_box
 from sb3_hrl.envs.tasks import FETCH
+from sb3_hrl.methods import GCMR_FAST
 from sb3_hrl.envs.wrappers import SuccessInfoWrapper
 from sb3_hrl.presets import DERIVE_KEY, derived_block
 
@@ -244,3 +245,11 @@ def test_the_hand_envs_ask_for_the_subgoal_range(env_id: str) -> None:
         method_kwargs("hiro", env_id)
     values = method_kwargs("hiro", env_id, subgoal_range=0.1)  # L = 0.1 / 2.5: the other lengths follow it
     assert values["relative_subgoals"] and values["high_noise_sigma"] == pytest.approx(0.25 * 0.1 / 2.5)
+
+
+@pytest.mark.parametrize("env_id", ["AntMazeU-v0", "PointMazeU-v0", "FetchPush-v4"])
+def test_the_fast_preset_is_aclg_gcmr_with_only_its_sample_sizes_changed(env_id: str) -> None:
+    paper, fast = method_kwargs("aclg_gcmr", env_id), method_kwargs("aclg_gcmr_fast", env_id)
+    changed = {key for key in paper.keys() | fast.keys() if paper.get(key) != fast.get(key)}
+    assert changed == set(GCMR_FAST)
+    assert fast["dynamics_kwargs"] == {"max_updates": 250} and fast["critic_updates_per_step"] == 1

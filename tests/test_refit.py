@@ -58,7 +58,7 @@ def test_refit_times_each_round_and_saves_the_last_ensemble(gcmr_run, tmp_path: 
     assert [int(row["rows"]) for row in rows] == [150, 200, 250, 300]  # under max_samples a round reads the whole buffer
     summary = json.loads((tmp_path / "timed.json").read_text())["summary"]
     assert summary["full_data_rows"] == 300 and summary["full_data_rounds"] == 1
-    assert summary["full_data_ms_per_env_step"] is None  # one round is not a median
+    assert summary["full_data_env_step_ms"] is None  # one round is not a median
     state = torch.load(tmp_path / "dynamics.pt")
     assert int(state["n_fits"]) == 4  # warm-started round after round, as a run trains it
     model = HierarchicalTD3.load(gcmr_run[0])

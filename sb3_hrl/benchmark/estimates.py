@@ -62,6 +62,8 @@ CRITIC_VARIANTS: dict[str, dict[str, float]] = {
     "1 update, penalty on it": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1},
     "1 update, penalty on it, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_probes": 2},
     "1 update, penalty on it, 1 probe": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_probes": 1},
+    "1 update, penalty on every 2nd, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 2, "gradient_penalty_probes": 2},
+    "1 update, penalty on every 5th, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 5, "gradient_penalty_probes": 2},
     "1 update, no penalty": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_coef": 0.0},
 }
 """The low level's critic schedules compared (the first is the paper's; the last is ACLG's, the control)."""

@@ -15,7 +15,7 @@ and ``<out>.json`` (command, settings, machine, summary); ``--save-dynamics`` al
 
 The rounds' times check the cost of the model's training on a full buffer: a round past ``max_samples`` rows trains
 on as many rows as every later one, so its wall time divided by the steps between rounds is the cost per env step
-that a run pays from then on (the summary's ``full_data_ms_per_env_step``).
+that a run pays from then on (the summary's ``full_data_env_step_ms``).
 
 Example, the current defaults against the plain NLL under the reference's log-variance cap::
 
@@ -103,7 +103,7 @@ def summarise(history: list[dict[str, float]], every: int) -> dict[str, float | 
         "full_data_rows": most,
         "full_data_rounds": len(full),
         "full_data_round_s": full_s,
-        "full_data_ms_per_env_step": None if full_s is None else 1000 * full_s / every,
+        "full_data_env_step_ms": None if full_s is None else 1000 * full_s / every,
     }
 
 

@@ -70,8 +70,8 @@ class HierarchicalTD3(TD3):
     :param policy: ``"MultiInputPolicy"`` or a ``HierarchicalPolicy`` subclass.
     :param env: A goal-conditioned env (Dict observation with observation/achieved_goal/desired_goal) or its id, which
         is built as the zoo builds it (``sb3_hrl.make_env``: the registered env with its task's wrappers).
-    :param method: A method of the lineage (``"hiro"``, ``"hrac"``, ``"higl"``, ``"aclg"``, ``"gcmr"``, ``"aclg_gcmr"``
-        or ``"aclg_gcmr_reference"``): its settings on ``env`` (see ``sb3_hrl.method_kwargs``) replace the defaults
+    :param method: A method of the lineage (``"hiro"``, ``"hrac"``, ``"higl"``, ``"aclg"``, ``"gcmr"``, ``"aclg_gcmr"``,
+        ``"aclg_gcmr_fast"`` or ``"aclg_gcmr_reference"``): its settings on ``env`` (see ``sb3_hrl.method_kwargs``) replace the defaults
         below, and the arguments given explicitly replace those. ``None``: the defaults below (HIRO's core).
     :param learning_rate: Critic learning rate of both levels (schedule allowed).
     :param actor_learning_rate: Actor learning rate of both levels.
