@@ -43,7 +43,9 @@ def test_the_window_cosine_grows_with_the_gradients_a_window_accumulates() -> No
     assert table["10"] > table["25"] > table["50"]
 
 
-@pytest.mark.parametrize(("parse", "text"), [(estimates.parse_rows, "10x0"), (estimates.parse_rows, "10"), (estimates.parse_counts, "2,0")])
+@pytest.mark.parametrize(
+    ("parse", "text"), [(estimates.parse_rows, "10x0"), (estimates.parse_rows, "10"), (estimates.parse_counts, "2,0")]
+)
 def test_bad_sizes_are_named(parse, text: str) -> None:
     with pytest.raises(argparse.ArgumentTypeError, match=text):
         parse(text)
@@ -66,7 +68,17 @@ def aclg_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path
 
 def test_estimates_compares_every_term_on_an_aclg_run(aclg_run, tmp_path: Path, capsys) -> None:
     model_zip, buffer, dynamics = aclg_run
-    argv = ["estimates", "--env", "PointMazeU-v0", "--model", str(model_zip), "--replay-buffer", str(buffer), "--dynamics", str(dynamics)]
+    argv = [
+        "estimates",
+        "--env",
+        "PointMazeU-v0",
+        "--model",
+        str(model_zip),
+        "--replay-buffer",
+        str(buffer),
+        "--dynamics",
+        str(dynamics),
+    ]
     argv += ["--probes", "1,16", "--planning-rows", "10x10,1x1", "--candidates", "10,2", "--batches", "2", "--draws", "1"]
     argv += ["--reference-draws", "1", "--critic-steps", "2", "--seeds", "1", "--out", str(tmp_path / "estimates")]
     assert main(argv) == 0
@@ -95,5 +107,20 @@ def test_estimates_compares_every_term_on_an_aclg_run(aclg_run, tmp_path: Path, 
 def test_estimates_needs_a_gcmr_method(aclg_run, tmp_path: Path) -> None:
     model_zip, buffer, dynamics = aclg_run
     with pytest.raises(SystemExit):
-        main(["estimates", "--env", "PointMazeU-v0", "--method", "aclg", "--model", str(model_zip), "--replay-buffer", str(buffer),
-              "--dynamics", str(dynamics), "--out", str(tmp_path / "x")])
+        main(
+            [
+                "estimates",
+                "--env",
+                "PointMazeU-v0",
+                "--method",
+                "aclg",
+                "--model",
+                str(model_zip),
+                "--replay-buffer",
+                str(buffer),
+                "--dynamics",
+                str(dynamics),
+                "--out",
+                str(tmp_path / "x"),
+            ]
+        )

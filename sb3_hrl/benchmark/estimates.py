@@ -62,14 +62,24 @@ CRITIC_VARIANTS: dict[str, dict[str, float]] = {
     "1 update, penalty on it": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1},
     "1 update, penalty on it, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_probes": 2},
     "1 update, penalty on it, 1 probe": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_probes": 1},
-    "1 update, penalty on every 2nd, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 2, "gradient_penalty_probes": 2},
-    "1 update, penalty on every 5th, 2 probes": {"critic_updates_per_step": 1, "gradient_penalty_freq": 5, "gradient_penalty_probes": 2},
+    "1 update, penalty on every 2nd, 2 probes": {
+        "critic_updates_per_step": 1,
+        "gradient_penalty_freq": 2,
+        "gradient_penalty_probes": 2,
+    },
+    "1 update, penalty on every 5th, 2 probes": {
+        "critic_updates_per_step": 1,
+        "gradient_penalty_freq": 5,
+        "gradient_penalty_probes": 2,
+    },
     "1 update, no penalty": {"critic_updates_per_step": 1, "gradient_penalty_freq": 1, "gradient_penalty_coef": 0.0},
 }
 """The low level's critic schedules compared (the first is the paper's; the last is ACLG's, the control)."""
 
 
-def load_gcmr_model(env_id: str, method: str, model_path: Path, buffer_path: Path, dynamics_path: Path, seed: int) -> HierarchicalTD3:
+def load_gcmr_model(
+    env_id: str, method: str, model_path: Path, buffer_path: Path, dynamics_path: Path, seed: int
+) -> HierarchicalTD3:
     """A ``method`` model on ``env_id`` with the run's networks, optimisers and buffers, and the fitted dynamics model,
     at the run's step, with GCMR's terms on whatever that step (``gcmr_start_step`` 0)."""
     model = HierarchicalTD3("MultiInputPolicy", env_id, method=method, seed=seed, device="cpu")
@@ -138,7 +148,11 @@ def compare(
         for name, values in ratios[str(size)].items():
             row[f"{name}_ratio"] = statistics.median(values)
         table[str(size)] = row
-    spread_of_scalars = {f"{name}_batch_cv": statistics.stdev(v) / abs(statistics.fmean(v)) for name, v in scalar_means.items() if statistics.fmean(v)}
+    spread_of_scalars = {
+        f"{name}_batch_cv": statistics.stdev(v) / abs(statistics.fmean(v))
+        for name, v in scalar_means.items()
+        if statistics.fmean(v)
+    }
     return {"sizes": table, "full_size": spread_of_scalars}
 
 
@@ -162,7 +176,9 @@ def td_loss(model: HierarchicalTD3, batch: StepBatch, target: th.Tensor) -> th.T
     return sum(loss_fn(q.squeeze(1), target) for q in model.policy.low.critic(model._low_inputs(batch), batch.action))
 
 
-def penalty_study(model: HierarchicalTD3, probes: list[int], batches: list[StepBatch], draws: int, reference_draws: int) -> dict[str, Any]:
+def penalty_study(
+    model: HierarchicalTD3, probes: list[int], batches: list[StepBatch], draws: int, reference_draws: int
+) -> dict[str, Any]:
     """The penalty at each number of probe actions per state against ``gradient_penalty_probes`` (the full size)."""
     params = list(model.policy.low.critic.parameters())
     targets = [model._low_targets(batch)[1] for batch in batches]
@@ -221,7 +237,9 @@ def planning_study(
 
     table = compare(estimate, rows, full, batches, draws, reference_draws)
     full_gradients = [estimate(full, pair)[0]["planning_gradient"] for pair in batches]
-    ratio = statistics.median(float(g.norm()) for g in full_gradients) / statistics.median(float(g.norm()) for g in actor.values())
+    ratio = statistics.median(float(g.norm()) for g in full_gradients) / statistics.median(
+        float(g.norm()) for g in actor.values()
+    )
     return {
         "full": list(full),
         "rows_per_state": {str(r): r[0] * r[1] for r in rows},
@@ -260,7 +278,13 @@ def critic_study(
 ) -> dict[str, Any]:
     """Low-level training from the run's weights under each of ``CRITIC_VARIANTS``, then the TD error, the drift of
     Q1 and the penalty (16 probes, the same draws for every variant) on held-out batches."""
-    keys = ("critic_updates_per_step", "gradient_penalty_freq", "gradient_penalty_coef", "gradient_penalty_probes", "rollout_planning_coef")
+    keys = (
+        "critic_updates_per_step",
+        "gradient_penalty_freq",
+        "gradient_penalty_coef",
+        "gradient_penalty_probes",
+        "rollout_planning_coef",
+    )
     saved = {key: getattr(model, key) for key in keys}
     before = held_q(model, held)
     table: dict[str, dict[str, float]] = {}
@@ -292,7 +316,8 @@ def held_q(model: HierarchicalTD3, held: list[StepBatch]) -> th.Tensor:
 
 
 def held_metrics(model: HierarchicalTD3, held: list[StepBatch], before: th.Tensor, probe_seed: int) -> dict[str, float]:
-    """TD error (TD3's targets, the same smoothing noise for every variant), relative drift of Q1 from the run's, and the penalty, on the held rows."""
+    """TD error (TD3's targets, the same smoothing noise for every variant), relative drift of Q1 from the run's, and
+    the penalty, on the held rows."""
     low = model.policy.low
     errors, penalties = [], []
     generator = th.Generator().manual_seed(probe_seed)
@@ -408,7 +433,9 @@ def format_tables(report: dict[str, Any]) -> str:
     lines = []
     penalty = report["penalty"]
     lines += [f"Gradient penalty, probes per state (full: {penalty['full']})", ""]
-    lines += ["| probes | L_r ratio | penalty ratio | penalty gradient noise ratio / cosine | critic gradient noise ratio / cosine |"]
+    lines += [
+        "| probes | L_r ratio | penalty ratio | penalty gradient noise ratio / cosine | critic gradient noise ratio / cosine |"
+    ]
     lines += ["|---|---|---|---|---|"]
     for size, row in penalty["table"].items():
         lines.append(
@@ -419,7 +446,9 @@ def format_tables(report: dict[str, Any]) -> str:
     lines += ["", f"Full size, batch-to-batch coefficient of variation: {spread(penalty['full_size'])}"]
     planning = report["planning"]
     lines += ["", f"Planning, goals x subgoals per state (full: {planning['full'][0]}x{planning['full'][1]})", ""]
-    lines += ["| goals x subgoals (rows per state) | loss ratio | planning gradient noise ratio / cosine | actor gradient noise ratio / cosine |"]
+    lines += [
+        "| goals x subgoals (rows per state) | loss ratio | planning gradient noise ratio / cosine | actor gradient noise ratio / cosine |"
+    ]
     lines += ["|---|---|---|---|"]
     for size, row in planning["table"].items():
         goals, subgoals = size.strip("()").split(", ")
@@ -437,7 +466,8 @@ def format_tables(report: dict[str, Any]) -> str:
     lines += ["| schedule | TD error | drift | held-out penalty | ms per step |", "|---|---|---|---|---|"]
     for name, row in critic["table"].items():
         lines.append(
-            f"| {name} | {row['td_error']:.4f} +- {row['td_error_spread'] / 2:.4f} | {row['drift']:.4f} +- {row['drift_spread'] / 2:.4f} | "
+            f"| {name} | {row['td_error']:.4f} +- {row['td_error_spread'] / 2:.4f} | "
+            f"{row['drift']:.4f} +- {row['drift_spread'] / 2:.4f} | "
             f"{row['held_penalty']:.4g} | {row['ms_per_step']:.1f} |"
         )
     correction = report["correction"]
@@ -451,7 +481,10 @@ def format_tables(report: dict[str, Any]) -> str:
 def command_line(args: argparse.Namespace) -> str:
     words = ["python -m sb3_hrl.benchmark estimates", f"--env {args.env}", f"--method {args.method}"]
     words += [f"--model {args.model}", f"--replay-buffer {args.replay_buffer}", f"--dynamics {args.dynamics}"]
-    words += [f"--probes {','.join(map(str, args.probes))}", f"--planning-rows {','.join(f'{g}x{s}' for g, s in args.planning_rows)}"]
+    words += [
+        f"--probes {','.join(map(str, args.probes))}",
+        f"--planning-rows {','.join(f'{g}x{s}' for g, s in args.planning_rows)}",
+    ]
     words += [f"--candidates {','.join(map(str, args.candidates))}", f"--batches {args.batches}", f"--draws {args.draws}"]
     words += [f"--reference-draws {args.reference_draws}", f"--critic-steps {args.critic_steps}", f"--seeds {args.seeds}"]
     words += [f"--seed {args.seed}", f"--threads {args.threads}", f"--out {args.out}"]
@@ -460,19 +493,39 @@ def command_line(args: argparse.Namespace) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--env", required=True, help="The run's task id.")
-    parser.add_argument("--method", default="aclg_gcmr", choices=[m for m in METHODS if "gcmr" in m], help="The GCMR method (default: %(default)s).")
-    parser.add_argument("--model", type=saved_file("zip"), required=True, help="The run's model zip (any method on the same task and sizes).")
-    parser.add_argument("--replay-buffer", type=saved_file("pkl"), required=True, help="The buffer saved with that model.")
-    parser.add_argument("--dynamics", type=saved_file("pt"), required=True, help="A dynamics model fitted to it (refit --save-dynamics).")
-    parser.add_argument("--probes", type=parse_counts, default=[1, 2, 4, 8, 16], help="Probe actions per state (default: 1,2,4,8,16).")
     parser.add_argument(
-        "--planning-rows", type=parse_rows, default=parse_rows("10x10,5x5,5x2,2x2,1x1"), help="Goals x subgoals per state (default: 10x10,5x5,5x2,2x2,1x1)."
+        "--method",
+        default="aclg_gcmr",
+        choices=[m for m in METHODS if "gcmr" in m],
+        help="The GCMR method (default: %(default)s).",
     )
-    parser.add_argument("--candidates", type=parse_counts, default=[10, 6, 4, 2, 1], help="Correction candidates (default: 10,6,4,2,1).")
+    parser.add_argument(
+        "--model", type=saved_file("zip"), required=True, help="The run's model zip (any method on the same task and sizes)."
+    )
+    parser.add_argument("--replay-buffer", type=saved_file("pkl"), required=True, help="The buffer saved with that model.")
+    parser.add_argument(
+        "--dynamics", type=saved_file("pt"), required=True, help="A dynamics model fitted to it (refit --save-dynamics)."
+    )
+    parser.add_argument(
+        "--probes", type=parse_counts, default=[1, 2, 4, 8, 16], help="Probe actions per state (default: 1,2,4,8,16)."
+    )
+    parser.add_argument(
+        "--planning-rows",
+        type=parse_rows,
+        default=parse_rows("10x10,5x5,5x2,2x2,1x1"),
+        help="Goals x subgoals per state (default: 10x10,5x5,5x2,2x2,1x1).",
+    )
+    parser.add_argument(
+        "--candidates", type=parse_counts, default=[10, 6, 4, 2, 1], help="Correction candidates (default: 10,6,4,2,1)."
+    )
     parser.add_argument("--batches", type=int, default=16, help="Fixed batches per term (default: %(default)s).")
     parser.add_argument("--draws", type=int, default=4, help="Draws per batch and size (default: %(default)s).")
-    parser.add_argument("--reference-draws", type=int, default=4, help="Full-size draws averaged as a batch's reference (default: %(default)s).")
-    parser.add_argument("--critic-steps", type=int, default=300, help="Env steps of low-level training per schedule (default: %(default)s).")
+    parser.add_argument(
+        "--reference-draws", type=int, default=4, help="Full-size draws averaged as a batch's reference (default: %(default)s)."
+    )
+    parser.add_argument(
+        "--critic-steps", type=int, default=300, help="Env steps of low-level training per schedule (default: %(default)s)."
+    )
     parser.add_argument("--seeds", type=int, default=3, help="Seeds per schedule (default: %(default)s).")
     parser.add_argument("--seed", type=int, default=0, help="Seed of the batches and draws (default: %(default)s).")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads (default: %(default)s).")
@@ -492,7 +545,9 @@ def main(args: argparse.Namespace) -> int:
     generator = th.Generator().manual_seed(args.seed)
     model._generator.manual_seed(args.seed)
     report: dict[str, Any] = {"command": command_line(args), "step": model.num_timesteps}
-    report["penalty"] = penalty_study(model, args.probes, low_batches(model, args.batches, generator), args.draws, args.reference_draws)
+    report["penalty"] = penalty_study(
+        model, args.probes, low_batches(model, args.batches, generator), args.draws, args.reference_draws
+    )
     pairs = list(zip(high_batches(model, args.batches, generator), low_batches(model, args.batches, generator)))
     report["planning"] = planning_study(model, args.planning_rows, pairs, args.draws, args.reference_draws)
     held = low_batches(model, 4, generator)
