@@ -124,3 +124,19 @@ def test_estimates_needs_a_gcmr_method(aclg_run, tmp_path: Path) -> None:
                 str(tmp_path / "x"),
             ]
         )
+
+
+def test_the_critic_study_keeps_the_fitted_dynamics_model_when_it_reloads_a_gcmr_run(aclg_run, tmp_path: Path) -> None:
+    """A GCMR run's zip holds its own dynamics model: reloading the run's networks between schedules must not put it
+    in place of the one fitted by ``refit``."""
+    _, buffer, dynamics = aclg_run
+    run = HierarchicalTD3("MultiInputPolicy", "PointMazeU-v0", method="aclg_gcmr", learning_starts=50, seed=1)
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "landmark_start_step|dynamics_start_step|gcmr_start_step")
+        run.learn(100)
+    run.save(tmp_path / "gcmr.zip")
+    model = estimates.load_gcmr_model("PointMazeU-v0", "aclg_gcmr", tmp_path / "gcmr.zip", buffer, dynamics, seed=0)
+    held = estimates.low_batches(model, 1, torch.Generator().manual_seed(0))
+    estimates.critic_study(model, tmp_path / "gcmr.zip", steps=1, seeds=1, held=held, probe_seed=0)
+    fitted = torch.load(dynamics)
+    assert all(torch.equal(value, fitted[key]) for key, value in model.dynamics.state_dict().items())

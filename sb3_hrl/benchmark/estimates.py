@@ -287,12 +287,13 @@ def critic_study(
     )
     saved = {key: getattr(model, key) for key in keys}
     before = held_q(model, held)
+    dynamics = {key: value.clone() for key, value in model.dynamics.state_dict().items()}
     table: dict[str, dict[str, float]] = {}
     try:
         for name, variant in CRITIC_VARIANTS.items():
             runs = []
             for seed in range(seeds):
-                model.set_parameters(str(model_path), exact_match=False, device="cpu")
+                restore_run(model, model_path, dynamics)
                 model.__dict__.update({**saved, "rollout_planning_coef": 0.0, **variant})
                 model._n_low_critic_updates = model._n_low_actor_updates = 0
                 model._generator.manual_seed(seed)
@@ -306,8 +307,14 @@ def critic_study(
             table[name] |= {f"{key}_spread": max(run[key] for run in runs) - min(run[key] for run in runs) for key in runs[0]}
     finally:
         model.__dict__.update(saved)
-        model.set_parameters(str(model_path), exact_match=False, device="cpu")
+        restore_run(model, model_path, dynamics)
     return {"steps": steps, "seeds": seeds, "variants": CRITIC_VARIANTS, "table": table}
+
+
+def restore_run(model: HierarchicalTD3, model_path: Path, dynamics: dict[str, th.Tensor]) -> None:
+    """The run's networks and optimisers again, and the fitted dynamics model (a GCMR run's zip holds its own)."""
+    model.set_parameters(str(model_path), exact_match=False, device="cpu")
+    model.dynamics.load_state_dict(dynamics)
 
 
 def held_q(model: HierarchicalTD3, held: list[StepBatch]) -> th.Tensor:
