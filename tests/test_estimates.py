@@ -66,19 +66,13 @@ def aclg_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, Path
     return folder / "model.zip", folder / "buffer.pkl", folder / "dynamics.pt"
 
 
+def _run_inputs(model_zip: Path, buffer: Path, dynamics: Path) -> list[str]:
+    """The run that ``estimates`` studies, as its arguments."""
+    return ["--model", str(model_zip), "--replay-buffer", str(buffer), "--dynamics", str(dynamics)]
+
+
 def test_estimates_compares_every_term_on_an_aclg_run(aclg_run, tmp_path: Path, capsys) -> None:
-    model_zip, buffer, dynamics = aclg_run
-    argv = [
-        "estimates",
-        "--env",
-        "PointMazeU-v0",
-        "--model",
-        str(model_zip),
-        "--replay-buffer",
-        str(buffer),
-        "--dynamics",
-        str(dynamics),
-    ]
+    argv = ["estimates", "--env", "PointMazeU-v0", *_run_inputs(*aclg_run)]
     argv += ["--probes", "1,16", "--planning-rows", "10x10,1x1", "--candidates", "10,2", "--batches", "2", "--draws", "1"]
     argv += ["--reference-draws", "1", "--critic-steps", "2", "--seeds", "1", "--out", str(tmp_path / "estimates")]
     assert main(argv) == 0
@@ -105,25 +99,8 @@ def test_estimates_compares_every_term_on_an_aclg_run(aclg_run, tmp_path: Path, 
 
 
 def test_estimates_needs_a_gcmr_method(aclg_run, tmp_path: Path) -> None:
-    model_zip, buffer, dynamics = aclg_run
     with pytest.raises(SystemExit):
-        main(
-            [
-                "estimates",
-                "--env",
-                "PointMazeU-v0",
-                "--method",
-                "aclg",
-                "--model",
-                str(model_zip),
-                "--replay-buffer",
-                str(buffer),
-                "--dynamics",
-                str(dynamics),
-                "--out",
-                str(tmp_path / "x"),
-            ]
-        )
+        main(["estimates", "--env", "PointMazeU-v0", "--method", "aclg", *_run_inputs(*aclg_run), "--out", str(tmp_path / "x")])
 
 
 def test_the_critic_study_keeps_the_fitted_dynamics_model_when_it_reloads_a_gcmr_run(aclg_run, tmp_path: Path) -> None:
