@@ -718,12 +718,13 @@ METHOD_COLOURS = {
     "ACLG": "tab:orange",
     "GCMR": "tab:pink",
     "ACLG+GCMR": "tab:red",
+    "ACLG+GCMR (fast)": "tab:green",
     "ACLG+GCMR (reference code)": "tab:brown",
     "TD3+HER": "tab:gray",
     "TD3": "black",
 }
 """Each method's colour, the same in every plot."""
-OTHER_COLOURS = ("tab:cyan", "tab:green", "darkblue", "darkgoldenrod")
+OTHER_COLOURS = ("tab:cyan", "darkslategray", "darkblue", "darkgoldenrod")
 """The colours of labels without one of their own (variants, unknown presets), in the order they are drawn."""
 MODEL_FIXES = "2026-12-17"
 """The date of 0.2.0 (CHANGELOG.md), whose dynamics-model fixes change what a GCMR run computes: a run of a
