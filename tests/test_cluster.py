@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from sb3_hrl.benchmark.__main__ import main
-from sb3_hrl.benchmark.learn import CSV_COLUMNS, RECORD_NAME
+from sb3_hrl.benchmark.learn import CSV_COLUMNS, RECORD_NAME, evaluated_steps
 
 ray = pytest.importorskip("ray", reason='the Ray launcher is an extra: pip install ".[ray]"')
 
@@ -97,7 +97,9 @@ def test_runs_land_on_both_nodes_and_one_whose_node_dies_finishes_from_its_check
             except (OSError, ValueError, IndexError):
                 continue
             folder = out / "zoo_logs" / f"{ENV_ID}_hiro_seed{seed}" / "hier_td3" / segment["folder"]
-            checkpoints[seed] = (segment.get("node"), (folder / "rl_model_replay_buffer_300_steps.pkl").is_file())
+            # resumable once its buffers and the evaluation at their step are both written, as usable_checkpoints asks
+            ready = (folder / "rl_model_replay_buffer_300_steps.pkl").is_file() and 300 in evaluated_steps(folder)
+            checkpoints[seed] = (segment.get("node"), ready)
         on_worker = [seed for seed, (node, ready) in checkpoints.items() if head and node and node != head and ready]
         if on_worker:
             victim = on_worker[0]
