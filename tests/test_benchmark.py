@@ -252,6 +252,23 @@ def test_learn_skips_finished_runs_and_plots_every_finished_run_of_the_folder(tm
     assert f"plot: {png} (hiro, aclg, td3_her)" in capsys.readouterr().out
 
 
+def test_learn_plots_a_longer_earlier_run_to_its_own_end(tmp_path: Path, monkeypatch) -> None:
+    for seed in range(2):
+        write_run(tmp_path, "hiro", seed, [1000, 2000], [0.0, 0.5])
+    write_run(tmp_path, "aclg", 0, [1000, 2000, 3000, 4000], [0.0, 0.0, 0.5, 1.0])  # an earlier call's --steps 4000
+    drawn: dict[str, list[int]] = {}
+    figure = learn.curves_figure
+
+    def record(env_id: str, curves: dict[str, list[learn.Curve]], schedule: Schedule) -> object:
+        drawn.update({curve.config: curve.steps.tolist() for runs in curves.values() for curve in runs})
+        return figure(env_id, curves, schedule)
+
+    monkeypatch.setattr(learn, "curves_figure", record)
+    args = ["learn", "--env", ENV_ID, "--configs", "hiro", "--seeds", "2", "--steps", "2000", "--eval-freq", "1000"]
+    assert main([*args, "--eval-episodes", "1", "--out", str(tmp_path)]) == 0
+    assert drawn == {"hiro": [1000, 2000], "aclg": [1000, 2000, 3000, 4000]}
+
+
 def test_the_mean_over_seeds_goes_on_with_the_seeds_that_ran_further() -> None:
     short = (np.array([1000, 2000]), np.array([0.0, 0.5]))
     long = (np.array([1000, 2000, 3000]), np.array([0.0, 1.0, 0.6]))

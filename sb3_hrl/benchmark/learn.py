@@ -872,13 +872,19 @@ def plot(env_id: str, configs: list[Config], out: Path, schedule: Schedule) -> t
     return path, [config.name for config in configs if config.name in drawn]
 
 
+def folder_schedule(env_id: str, out: Path, eval_freq: int, eval_episodes: int) -> Schedule:
+    """The evaluation protocol to the end of the longest run in ``out``: a plot under it draws each run to its own
+    end, where the schedule of one ``learn`` call would cut the folder's longer runs at that call's ``--steps``."""
+    csvs = [out / f"{env_id}_{name}_seed{seed}.csv" for name, seed in result_csvs(env_id, out)]
+    ends = [int(steps[-1]) for steps in (read_csv(path)["steps"] for path in csvs) if len(steps)]
+    return Schedule(max(ends, default=eval_freq), eval_freq, eval_episodes)
+
+
 def plot_folder(
     env_id: str, out: Path, eval_freq: int, eval_episodes: int, presets: Path | None = None
 ) -> tuple[Path | None, list[str]]:
     """:func:`plot` of every run in ``out`` under one evaluation protocol, each to its own end."""
-    csvs = [out / f"{env_id}_{name}_seed{seed}.csv" for name, seed in result_csvs(env_id, out)]
-    ends = [int(steps[-1]) for steps in (read_csv(path)["steps"] for path in csvs) if len(steps)]
-    longest = Schedule(max(ends, default=eval_freq), eval_freq, eval_episodes)
+    longest = folder_schedule(env_id, out, eval_freq, eval_episodes)
     return plot(env_id, configs_with_results(env_id, out, presets), out, longest)
 
 
@@ -1023,6 +1029,7 @@ def main(args: argparse.Namespace) -> int:
             report_runs(todo, list(errors), failed)
     # The folder's set accumulates over calls, so the plot shows every configuration with results in it.
     earlier = [config for config in configs_with_results(args.env, args.out, args.hyperparams) if config not in configs]
-    png, drawn = plot(args.env, configs + earlier, args.out, schedule)
+    longest = folder_schedule(args.env, args.out, schedule.eval_freq, schedule.eval_episodes)
+    png, drawn = plot(args.env, configs + earlier, args.out, longest)
     print(f"plot: {png} ({', '.join(drawn)})" if png else "plot: no complete run to draw yet")
     return 1 if failed else 0
